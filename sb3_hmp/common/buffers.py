@@ -1,0 +1,187 @@
+"""Replay of squashed transitions with behaviour log-probabilities, sampled as masked sequences for Retrace."""
+
+from collections import deque
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
+
+
+class RetraceSequenceSamples(NamedTuple):
+    """A batch of B windows of T consecutive stored transitions from one env each; ``mask`` marks real steps."""
+
+    observations: th.Tensor  # [B, T, *obs_shape]
+    actions: th.Tensor  # [B, T, D], raw behaviour samples in the normalized action space
+    next_observations: th.Tensor  # [B, T, *obs_shape]
+    rewards: th.Tensor  # [B, T], squashed: r_t + gamma r_{t+1} + ...
+    discounts: th.Tensor  # [B, T], gamma^n for a transition that squashes n env steps
+    terminations: th.Tensor  # [B, T], 1 where the next state is terminal (truncations excluded)
+    continues: th.Tensor  # [B, T], 1 where step t + 1 is the successor of step t inside the window
+    behaviour_log_probs: th.Tensor  # [B, T], log mu(a_t|s_t); NaN where it was not recorded
+    mask: th.Tensor  # [B, T], 1 for steps up to and including the first episode end or the write head
+
+
+class RetraceReplayBuffer(ReplayBuffer):
+    """
+    SB3 ``ReplayBuffer`` that squashes ``squash_steps`` consecutive env steps into one stored transition
+    (r_t + gamma r_{t+1}, discount gamma^2, next state s_{t+2}; HMP paper section 4.2), stores the behaviour
+    log-density of each action, and samples [batch, length] sequences with validity masks for Retrace.
+
+    Squashing is per env: an env whose episode ends mid-way stores a shorter transition. Finished transitions wait in a
+    per-env queue until every env has one, because SB3's buffer writes one row for all envs at a time; the rows of
+    column i are therefore env i's transitions in order. Sequences never cross the write head, and are masked after the
+    first termination or truncation.
+
+    :param buffer_size: Max number of stored (squashed) transitions.
+    :param observation_space: Observation space.
+    :param action_space: Action space.
+    :param device: PyTorch device.
+    :param n_envs: Number of parallel environments.
+    :param optimize_memory_usage: Not supported (it drops the next observations that truncations need).
+    :param handle_timeout_termination: Treat TimeLimit truncation as non-terminal (must be True).
+    :param squash_steps: Env steps per stored transition (1 disables squashing).
+    :param gamma: Discount used to squash rewards.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        squash_steps: int = 2,
+        gamma: float = 0.99,
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError("RetraceReplayBuffer: optimize_memory_usage=True is not supported. Set it to False.")
+        if not handle_timeout_termination:
+            raise ValueError("RetraceReplayBuffer: handle_timeout_termination must be True for correct bootstrapping.")
+        if isinstance(squash_steps, bool) or not isinstance(squash_steps, int) or squash_steps < 1:
+            raise ValueError(f"squash_steps must be an integer >= 1, got {squash_steps!r}. Use 1 to disable squashing.")
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, True)
+        self.squash_steps = squash_steps
+        self.gamma = gamma
+        self.behaviour_log_probs = np.full((self.buffer_size, self.n_envs), np.nan, dtype=np.float32)
+        self.discounts = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+        # Set by the algorithm right before ``add``; None (e.g. from ``extend``) stores NaN, which cuts the trace.
+        self.pending_behaviour_log_probs: np.ndarray | None = None
+        self._squashing: list[dict[str, Any] | None] = [None] * self.n_envs
+        self._finished: list[deque[dict[str, Any]]] = [deque() for _ in range(self.n_envs)]
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        log_probs = self.pending_behaviour_log_probs
+        self.pending_behaviour_log_probs = None
+        obs, next_obs = np.asarray(obs), np.asarray(next_obs)
+        action = np.asarray(action).reshape((self.n_envs, self.action_dim))
+        reward, done = np.asarray(reward).reshape(self.n_envs), np.asarray(done).reshape(self.n_envs)
+        for env in range(self.n_envs):
+            timeout = bool(infos[env].get("TimeLimit.truncated", False))
+            step = self._squashing[env]
+            if step is None:
+                step = {
+                    "obs": np.array(obs[env]),
+                    "action": np.array(action[env]),
+                    "log_prob": np.nan if log_probs is None else float(np.asarray(log_probs).reshape(-1)[env]),
+                    "reward": 0.0,
+                    "discount": 1.0,
+                    "n_steps": 0,
+                }
+            step["reward"] += step["discount"] * float(reward[env])
+            step["discount"] *= self.gamma
+            step["n_steps"] += 1
+            step.update(next_obs=np.array(next_obs[env]), done=bool(done[env]), timeout=timeout)
+            if step["done"] or step["n_steps"] == self.squash_steps:
+                self._finished[env].append(step)
+                step = None
+            self._squashing[env] = step
+        while all(self._finished):
+            self._write_row([queue.popleft() for queue in self._finished])
+
+    def _write_row(self, steps: list[dict[str, Any]]) -> None:
+        self.behaviour_log_probs[self.pos] = [step["log_prob"] for step in steps]
+        self.discounts[self.pos] = [step["discount"] for step in steps]
+        super().add(
+            np.stack([step["obs"] for step in steps]),
+            np.stack([step["next_obs"] for step in steps]),
+            np.stack([step["action"] for step in steps]),
+            np.array([step["reward"] for step in steps], dtype=np.float32),
+            np.array([step["done"] for step in steps], dtype=np.float32),
+            [{"TimeLimit.truncated": step["timeout"]} for step in steps],
+        )
+
+    def drop_unfinished_transitions(self) -> None:
+        """Forget transitions still being squashed, e.g. when the envs are reset outside an episode end."""
+        self._squashing = [None] * self.n_envs
+
+    def n_stored(self) -> int:
+        """:return: Number of rows written."""
+        return self.buffer_size if self.full else self.pos
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        # The one-step API of SB3, with the per-transition discount gamma^n that squashing needs.
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices], env),
+            self.actions[batch_inds, env_indices],
+            self._normalize_obs(self.next_observations[batch_inds, env_indices], env),
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+        )
+        discounts = self.discounts[batch_inds, env_indices].reshape(-1, 1)
+        return ReplayBufferSamples(*tuple(map(self.to_torch, data)), discounts=self.to_torch(discounts))
+
+    def sample_sequences(
+        self, batch_size: int, sequence_length: int, env: VecNormalize | None = None
+    ) -> RetraceSequenceSamples:
+        """
+        :param batch_size: Number of windows B.
+        :param sequence_length: Window length T.
+        :param env: VecNormalize wrapper whose statistics normalize observations and rewards.
+        :return: B windows of T transitions with masks.
+        """
+        upper = self.n_stored()
+        if upper == 0:
+            raise RuntimeError("RetraceReplayBuffer: cannot sample before any transition was stored.")
+        starts = np.random.randint(0, upper, size=batch_size)
+        env_indices = np.random.randint(0, self.n_envs, size=batch_size)
+        rows = (starts[:, None] + np.arange(sequence_length)) % self.buffer_size  # [B, T]
+        cols = np.broadcast_to(env_indices[:, None], rows.shape)
+
+        newest_row = (self.pos - 1) % self.buffer_size
+        boundaries = (self.dones[rows, cols] > 0) | (rows == newest_row)
+        mask = np.ones(rows.shape, dtype=bool)
+        mask[:, 1:] = np.cumprod(~boundaries[:, :-1], axis=1).astype(bool)
+        continues = np.zeros(rows.shape, dtype=bool)
+        continues[:, :-1] = mask[:, 1:]
+        terminations = self.dones[rows, cols] * (1.0 - self.timeouts[rows, cols])
+
+        obs = self._normalize_obs(self.observations[rows, cols], env)
+        next_obs = self._normalize_obs(self.next_observations[rows, cols], env)
+        rewards = self._normalize_reward(self.rewards[rows, cols], env)
+        arrays = (
+            obs,
+            self.actions[rows, cols],
+            next_obs,
+            rewards,
+            self.discounts[rows, cols],
+            terminations,
+            continues,
+            self.behaviour_log_probs[rows, cols],
+            mask,
+        )
+        return RetraceSequenceSamples(*(self.to_torch(np.asarray(array, dtype=np.float32)) for array in arrays))

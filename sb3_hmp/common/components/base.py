@@ -1,0 +1,92 @@
+"""The interface every low-level controller family implements, batched over a group of components."""
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import torch as th
+
+# Distribution parameters of a group of G components: name -> tensor with leading shape [G, B, ...].
+DistributionParams = dict[str, th.Tensor]
+
+
+class ComponentFamily(ABC):
+    """
+    Distribution maths of one component family (Gaussian, Kumaraswamy, ...), vectorized over a group of ``G``
+    components that share the family and head shape. All actions live in the normalized box [-1, 1]^D.
+
+    A family exposes its distribution parameters as named groups (``parameter_names``); the MPO M-step decouples its
+    KL trust region along each of them (eq. 8 of the HMP paper).
+
+    :param action_dim: Number of action dimensions D.
+    """
+
+    parameter_names: ClassVar[tuple[str, ...]]
+    is_discrete: ClassVar[bool] = False
+
+    def __init__(self, action_dim: int) -> None:
+        self.action_dim = action_dim
+
+    @property
+    @abstractmethod
+    def raw_output_dim(self) -> int:
+        """Number of network outputs per component that ``distribution_params`` turns into parameters."""
+
+    @abstractmethod
+    def distribution_params(self, raw: th.Tensor) -> DistributionParams:
+        """
+        :param raw: Network outputs of shape [G, B, raw_output_dim].
+        :return: Named distribution parameters, each of shape [G, B, D, ...].
+        """
+
+    @abstractmethod
+    def log_prob(self, params: DistributionParams, actions: th.Tensor) -> th.Tensor:
+        """
+        Log-density (pseudo-density for discrete families) of actions, summed over action dimensions.
+
+        :param params: Parameters of G components for B states.
+        :param actions: Actions of shape [N, B, D], possibly outside [-1, 1] (they are mapped into the support).
+        :return: Log-densities of shape [G, N, B].
+        """
+
+    @abstractmethod
+    def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
+        """
+        :return: Samples of shape [G, n_samples, B, D] (no gradient).
+        """
+
+    @abstractmethod
+    def mode(self, params: DistributionParams) -> th.Tensor:
+        """
+        :return: The most likely action of each component, shape [G, B, D], inside [-1, 1].
+        """
+
+    @abstractmethod
+    def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
+        """
+        KL(p || q) between the per-dimension distributions, averaged over action dimensions.
+
+        :return: Shape [G, B].
+        """
+
+    def initial_raw_bias(self, spec: dict) -> th.Tensor:
+        """
+        Bias of the output layer, so that the component starts at its configured initial spread.
+
+        :param spec: The validated component spec (see ``sb3_hmp.hmp.component_specs``).
+        :return: Shape [raw_output_dim].
+        """
+        return th.zeros(self.raw_output_dim)
+
+
+def with_online_parameter(target: DistributionParams, online: DistributionParams, name: str) -> DistributionParams:
+    """
+    The decoupled distribution of MPO: every parameter at its target value except ``name``, which is online.
+
+    :param target: Target-network parameters (no gradient).
+    :param online: Online-network parameters.
+    :param name: The parameter group that stays online.
+    :return: The mixed parameter dictionary.
+    """
+    mixed = dict(target)
+    mixed[name] = online[name]
+    return mixed

@@ -1,0 +1,55 @@
+"""Shared maths of the discrete families: categorical sampling and KL, and scoring through eq. (9)."""
+
+from abc import abstractmethod
+from typing import ClassVar
+
+import torch as th
+
+from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
+from sb3_hmp.common.mixture import categorical_kl_divergence
+from sb3_hmp.common.pseudo_density import bin_centres, log_pseudo_density
+
+
+class DiscreteFamily(ComponentFamily):
+    """
+    Independent categorical distributions per action dimension over ``n_bins`` centres evenly spaced on [-1, 1].
+    Continuous actions are scored with the pseudo-density of eq. (9) of radius ``ball_radius``.
+
+    :param action_dim: Number of action dimensions D.
+    :param n_bins: Number of bins K (>= 2; 2 is bang-bang).
+    :param ball_radius: Radius delta of the balls of eq. (9).
+    """
+
+    is_discrete: ClassVar[bool] = True
+
+    def __init__(self, action_dim: int, n_bins: int, ball_radius: float) -> None:
+        super().__init__(action_dim)
+        self.n_bins = n_bins
+        self.ball_radius = ball_radius
+        self._centres_cpu = bin_centres(n_bins)
+
+    def centres(self, like: th.Tensor) -> th.Tensor:
+        """:return: The bin centres on the device and dtype of ``like``."""
+        return self._centres_cpu.to(device=like.device, dtype=like.dtype)
+
+    @abstractmethod
+    def bin_log_probs(self, params: DistributionParams) -> th.Tensor:
+        """:return: Normalized log-probabilities of the bins, shape [G, B, D, K]."""
+
+    def log_prob(self, params: DistributionParams, actions: th.Tensor) -> th.Tensor:
+        bin_log_probs = self.bin_log_probs(params).unsqueeze(1)  # [G, 1, B, D, K]
+        return log_pseudo_density(bin_log_probs, actions, self.centres(bin_log_probs), self.ball_radius).sum(-1)
+
+    def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
+        with th.no_grad():
+            bin_log_probs = self.bin_log_probs(params)
+            gumbel = -th.log(-th.log(th.rand((n_samples, *bin_log_probs.shape), device=bin_log_probs.device)))
+            indices = (bin_log_probs + gumbel).argmax(-1)  # [N, G, B, D]
+            return self.centres(bin_log_probs)[indices].transpose(0, 1)
+
+    def mode(self, params: DistributionParams) -> th.Tensor:
+        bin_log_probs = self.bin_log_probs(params)
+        return self.centres(bin_log_probs)[bin_log_probs.argmax(-1)]
+
+    def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
+        return categorical_kl_divergence(self.bin_log_probs(params_p), self.bin_log_probs(params_q)).mean(-1)

@@ -1,0 +1,39 @@
+"""Discrete Gaussian controllers: a categorical over the bins whose probabilities follow a Gaussian (mu, sigma)."""
+
+from typing import ClassVar
+
+import torch as th
+from torch.nn import functional as F
+
+from sb3_hmp.common.components.base import DistributionParams
+from sb3_hmp.common.components.discrete import DiscreteFamily
+from sb3_hmp.common.utils import inverse_softplus
+
+MIN_STD = 1e-3
+
+
+class DiscreteGaussianFamily(DiscreteFamily):
+    """
+    P(c_k) proportional to exp(-(c_k - mu)^2 / (2 sigma^2)) per dimension, which embeds the order of the bins.
+    mu is unbounded, sigma = softplus(raw) + MIN_STD initialized at ``init_std``; mu and sigma are decoupled.
+    """
+
+    parameter_names: ClassVar[tuple[str, ...]] = ("mean", "std")
+
+    @property
+    def raw_output_dim(self) -> int:
+        return 2 * self.action_dim
+
+    def distribution_params(self, raw: th.Tensor) -> DistributionParams:
+        mean, raw_std = raw.split(self.action_dim, dim=-1)
+        return {"mean": mean, "std": F.softplus(raw_std) + MIN_STD}
+
+    def initial_raw_bias(self, spec: dict) -> th.Tensor:
+        bias = th.zeros(self.raw_output_dim)
+        bias[self.action_dim :] = inverse_softplus(spec["init_std"] - MIN_STD)
+        return bias
+
+    def bin_log_probs(self, params: DistributionParams) -> th.Tensor:
+        mean, std = params["mean"].unsqueeze(-1), params["std"].unsqueeze(-1)
+        logits = -0.5 * ((self.centres(mean) - mean) / std) ** 2
+        return logits.log_softmax(-1)

@@ -1,0 +1,45 @@
+"""Eq. (9) of the HMP paper: piecewise-constant pseudo-densities that let discrete components score any action."""
+
+import torch as th
+
+DEFAULT_BALL_RADIUS = 0.1
+# Per-dimension floor of the log pseudo-density, for actions outside every ball (eq. 9 gives exactly 0 there).
+LOG_PSEUDO_DENSITY_FLOOR = -18.420680743952367  # log(1e-8)
+_MASKED = -1e4
+
+
+def bin_centres(n_bins: int, device: th.device | str = "cpu") -> th.Tensor:
+    """
+    :param n_bins: Number of bins (2 is bang-bang).
+    :return: ``n_bins`` centres evenly spaced on [-1, 1], both ends included.
+    """
+    return th.linspace(-1.0, 1.0, n_bins, device=device)
+
+
+def ball_lengths_in_box(centres: th.Tensor, radius: float) -> th.Tensor:
+    """
+    :return: Length of each ball [c - radius, c + radius] inside [-1, 1].
+    """
+    return (centres + radius).clamp(max=1.0) - (centres - radius).clamp(min=-1.0)
+
+
+def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th.Tensor, radius: float) -> th.Tensor:
+    """
+    Per-dimension log of eq. (9), pi(a) = sum_k p_k * 1[a in B_radius(c_k)] / |B_radius(c_k) within [-1, 1]|.
+
+    The indicator of each ball is read as the uniform density on the part of the ball inside the action box, so the
+    pseudo-density integrates to 1 over the box whenever balls do not overlap (e.g. 2, 5 or 9 bins with radius 0.1).
+    Actions outside the box are first clipped into it; actions outside every ball get ``LOG_PSEUDO_DENSITY_FLOOR``.
+
+    :param bin_log_probs: Log-probabilities of the bins, shape [..., K].
+    :param actions: Actions, shape broadcastable to ``bin_log_probs.shape[:-1]``.
+    :param centres: Bin centres, shape [K].
+    :param radius: Ball radius delta (0.1 in the paper).
+    :return: Log pseudo-densities, broadcast shape of ``bin_log_probs.shape[:-1]`` and ``actions``.
+    """
+    distance = (actions.clamp(-1.0, 1.0).unsqueeze(-1) - centres).abs()
+    in_ball = distance <= radius
+    scores = bin_log_probs - ball_lengths_in_box(centres, radius).log()
+    # Masking with a finite value (not -inf) keeps the logsumexp gradient finite when no ball contains the action.
+    masked = th.where(in_ball, scores, th.full_like(scores, _MASKED))
+    return th.logsumexp(masked, dim=-1).clamp(min=LOG_PSEUDO_DENSITY_FLOOR)

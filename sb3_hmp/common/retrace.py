@@ -1,0 +1,46 @@
+"""Retrace(lambda) targets Q^ret of eq. (10) (Munos et al., 2016), for the critic of HMP."""
+
+import torch as th
+
+
+def retrace_targets(
+    rewards: th.Tensor,
+    discounts: th.Tensor,
+    terminations: th.Tensor,
+    continues: th.Tensor,
+    next_state_values: th.Tensor,
+    next_target_q_values: th.Tensor,
+    next_log_ratios: th.Tensor,
+    retrace_lambda: float,
+) -> th.Tensor:
+    """
+    Backward recursion over a window of T transitions:
+
+    G_t = r_t + gamma_t (1 - term_t) [V(s'_t) + continue_t c_{t+1} (G_{t+1} - Q'(s_{t+1}, a_{t+1}))],
+
+    with c_{t+1} = lambda * min(1, pi'(a_{t+1}|s_{t+1}) / mu(a_{t+1}|s_{t+1})), Q' and pi' the target critic and policy,
+    V(s) = E_pi' Q'(s, .), and G_{T-1} = r + gamma (1 - term) V(s'). V is read at the stored next state s'_t, so a
+    TimeLimit truncation bootstraps from the true final state.
+
+    :param rewards: r_t (already squashed over n env steps), shape [B, T].
+    :param discounts: gamma_t = gamma^n of each transition, shape [B, T].
+    :param terminations: 1 where s'_t is terminal (not a truncation), shape [B, T].
+    :param continues: 1 where transition t+1 follows t in the same episode and window, shape [B, T] (last column 0).
+    :param next_state_values: V(s'_t), shape [B, T].
+    :param next_target_q_values: Q'(s_{t+1}, a_{t+1}) at column t, shape [B, T] (ignored where ``continues`` is 0).
+    :param next_log_ratios: log pi'(a_{t+1}|s_{t+1}) - log mu(a_{t+1}|s_{t+1}) at column t, shape [B, T].
+    :param retrace_lambda: lambda in [0, 1].
+    :return: Targets G_t, shape [B, T], without gradient.
+    """
+    with th.no_grad():
+        traces = retrace_lambda * next_log_ratios.clamp(max=0.0).exp()
+        not_terminal = 1.0 - terminations
+        targets = th.zeros_like(rewards)
+        following = th.zeros_like(rewards[:, 0])
+        for t in reversed(range(rewards.shape[1])):
+            correction = continues[:, t] * traces[:, t] * (following - next_target_q_values[:, t])
+            # Where continues is 0, `following` may hold garbage from another episode: zero it out exactly.
+            correction = th.where(continues[:, t] > 0, correction, th.zeros_like(correction))
+            targets[:, t] = rewards[:, t] + discounts[:, t] * not_terminal[:, t] * (next_state_values[:, t] + correction)
+            following = targets[:, t]
+        return targets

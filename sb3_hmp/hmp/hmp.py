@@ -1,0 +1,497 @@
+"""HMP: Hyperparameter Mixture Policies trained with MPO and a Retrace critic, as an SB3 off-policy algorithm."""
+
+from collections import defaultdict
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update
+
+from sb3_hmp.common.buffers import RetraceReplayBuffer, RetraceSequenceSamples
+from sb3_hmp.common.mixture import mixture_log_prob
+from sb3_hmp.common.mpo_duals import MPODuals
+from sb3_hmp.common.mpo_losses import (
+    action_penalty_cost,
+    decoupled_mixture_log_probs,
+    kl_trust_region_losses,
+    masked_mean,
+    nonparametric_policy_weights,
+    temperature_dual_loss,
+    weighted_log_likelihood_loss,
+)
+from sb3_hmp.common.retrace import retrace_targets
+from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
+from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MlpPolicy
+
+SelfHMP = TypeVar("SelfHMP", bound="HMP")
+
+
+def _check_positive(name: str, value: Any, integer: bool = False) -> None:
+    kind = int if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value) or value <= 0:
+        raise ValueError(f"HMP: {name} must be a positive {'integer' if integer else 'number'}, got {value!r}.")
+
+
+class HMP(OffPolicyAlgorithm):
+    """
+    Hyperparameter Mixture Policies (HMP).
+
+    Paper: "Strength Through Diversity: Robust Behavior Learning via Mixture Policies", Seyde, Schwarting,
+    Gilitschenski, Wulfmeier, Rus, CoRL 2021. No code was published; this implementation follows the paper's
+    Algorithm 1 with MPO details from Acme (google-deepmind/acme, ``losses/mpo.py``).
+
+    A state-conditioned selector pi^H(i|s) mixes diverse low-level controllers (Gaussian, Kumaraswamy, Categorical and
+    Discrete-Gaussian heads differing in spread, architecture, activation and learning rate). Each gradient step fits
+    the critic to Retrace targets over sequences of squashed transitions, runs the sample-based E-step with a
+    temperature dual, and a weighted maximum-likelihood M-step with one KL trust region per distribution parameter of
+    each component and of the selector.
+
+    Defaults and their sources ("Acme" is Acme's MPO agent and loss, "paper" is the HMP paper, "CPU" marks deviations
+    measured on a 2-core laptop-class CPU, see ``docs/performance.md``):
+
+    :param policy: The policy model (``"MlpPolicy"``).
+    :param env: The environment (a bounded Box action space is required).
+    :param learning_rate: Policy learning rate, default of components without their own: 2e-4 (paper, alpha_LR^s).
+        Can be a schedule; per-component rates follow it proportionally.
+    :param buffer_size: Replay size in stored (squashed) transitions: 1e6 (Acme).
+    :param learning_starts: Env steps of uniform random actions before learning: 1000 (Acme's min_replay_size).
+    :param batch_size: Sequences per gradient step: 32 (CPU; Acme uses 256 transitions, and each sequence here holds
+        ``sequence_length`` states).
+    :param sequence_length: Length of the Retrace windows: 10 (paper).
+    :param n_action_samples: Actions sampled per state for the E-step and V(s): 20 (Acme).
+    :param tau: Unused (targets are hard copies); kept for the SB3 signature.
+    :param gamma: Discount factor: 0.99 (Acme).
+    :param train_freq: Update the model every ``train_freq`` steps: 1.
+    :param gradient_steps: Gradient steps per rollout: 1 (-1: as many as env steps collected).
+    :param action_noise: Not supported (the mixture is stochastic, and noise would invalidate the behaviour density).
+    :param replay_buffer_class: Replay buffer class: ``RetraceReplayBuffer`` (or a subclass).
+    :param replay_buffer_kwargs: Keyword arguments of the buffer.
+    :param squash_steps: Env steps squashed into one stored transition: 2 (paper); 1 disables squashing.
+    :param target_update_interval: Gradient steps between hard copies of the target policy and critic: 100 (Acme).
+    :param retrace_lambda: Trace coefficient lambda of Retrace: 0.95 (Acme JAX).
+    :param epsilon: KL bound of the E-step (eq. 3): 0.1 (Acme).
+    :param epsilon_selector: KL bound of the selector: 5e-3 (ours; the paper's value is not public).
+    :param epsilon_penalty: KL bound of the action penalty: 1e-3 (Acme).
+    :param action_penalty: Penalize continuous samples outside [-1, 1] in the MO-MPO style: True (Acme).
+    :param initial_temperature: Initial eta: 10 (Acme).
+    :param initial_selector_multiplier: Initial lambda of the selector: 3 (Acme's categorical init_log_alpha).
+    :param dual_learning_rate: Adam learning rate of all dual variables: 1e-2 (Acme).
+    :param max_grad_norm: Global gradient-norm clip of the policy and critic: 40 (Acme).
+    :param stats_window_size: Window size for rollout logging.
+    :param tensorboard_log: Log folder for tensorboard.
+    :param policy_kwargs: Keyword arguments of ``HMPPolicy``, e.g. ``components``, ``selector``, ``critic_net_arch``.
+    :param verbose: Verbosity level: 0 none, 1 training information, 2 debug.
+    :param seed: Seed of the pseudo random generators (also draws ``"random:K"`` components).
+    :param device: Device (cpu, cuda, ...).
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: HMPPolicy
+    actor: MixtureActor
+    actor_target: MixtureActor
+    replay_buffer: RetraceReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[HMPPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 2e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 32,
+        sequence_length: int = 10,
+        n_action_samples: int = 20,
+        tau: float = 1.0,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        squash_steps: int = 2,
+        target_update_interval: int = 100,
+        retrace_lambda: float = 0.95,
+        epsilon: float = 0.1,
+        epsilon_selector: float = 5e-3,
+        epsilon_penalty: float = 1e-3,
+        action_penalty: bool = True,
+        initial_temperature: float = 10.0,
+        initial_selector_multiplier: float = 3.0,
+        dual_learning_rate: float = 1e-2,
+        max_grad_norm: float = 40.0,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if action_noise is not None:
+            raise ValueError(
+                "HMP: action_noise is not supported: the mixture policy explores by sampling, and added noise would make "
+                "the stored behaviour density wrong. Remove action_noise (or use a wider init_std component)."
+            )
+        for name, value in (("sequence_length", sequence_length), ("n_action_samples", n_action_samples)):
+            _check_positive(name, value, integer=True)
+        for name, value in (("squash_steps", squash_steps), ("target_update_interval", target_update_interval)):
+            _check_positive(name, value, integer=True)
+        for name, value in (
+            ("epsilon", epsilon),
+            ("epsilon_selector", epsilon_selector),
+            ("epsilon_penalty", epsilon_penalty),
+        ):
+            _check_positive(name, value)
+        for name, value in (
+            ("initial_temperature", initial_temperature),
+            ("initial_selector_multiplier", initial_selector_multiplier),
+            ("dual_learning_rate", dual_learning_rate),
+            ("max_grad_norm", max_grad_norm),
+        ):
+            _check_positive(name, value)
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"HMP: batch_size must be a positive integer, got {batch_size!r}.")
+        if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):
+            raise ValueError(f"HMP: retrace_lambda must be in [0, 1], got {retrace_lambda!r}. Acme uses 0.95.")
+
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=None,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=None,
+            support_multi_env=True,
+        )
+        self._check_spaces()
+        self.sequence_length = sequence_length
+        self.n_action_samples = n_action_samples
+        self.squash_steps = squash_steps
+        self.target_update_interval = target_update_interval
+        self.retrace_lambda = float(retrace_lambda)
+        self.epsilon = float(epsilon)
+        self.epsilon_selector = float(epsilon_selector)
+        self.epsilon_penalty = float(epsilon_penalty)
+        self.action_penalty = action_penalty
+        self.initial_temperature = float(initial_temperature)
+        self.initial_selector_multiplier = float(initial_selector_multiplier)
+        self.dual_learning_rate = float(dual_learning_rate)
+        self.max_grad_norm = float(max_grad_norm)
+        self._rollout_selection_counts: np.ndarray | None = None
+
+        if _init_setup_model:
+            self._setup_model()
+
+    def _check_spaces(self) -> None:
+        if not isinstance(self.action_space, spaces.Box):
+            raise ValueError(
+                f"HMP: the action space must be a gymnasium.spaces.Box, got {type(self.action_space).__name__}. "
+                "HMP acts in a continuous box; wrap discrete-action envs or use DQN/PPO."
+            )
+        if not (np.all(np.isfinite(self.action_space.low)) and np.all(np.isfinite(self.action_space.high))):
+            raise ValueError(
+                "HMP: the action space must be bounded (finite low and high), because components act in the normalized "
+                "box [-1, 1]. Rescale the env's actions, e.g. with gymnasium.wrappers.RescaleAction."
+            )
+        if isinstance(self.observation_space, spaces.Dict):
+            raise ValueError(
+                "HMP: Dict observations are not supported by MlpPolicy. Flatten them, e.g. with "
+                "gymnasium.wrappers.FlattenObservation."
+            )
+        if (
+            is_image_space(self.observation_space, check_channels=False, normalized_image=False)
+            and len(self.observation_space.shape or ()) == 3
+        ):
+            raise ValueError(
+                "HMP: image observations are not supported by MlpPolicy. Use state observations, or flatten the image "
+                "with gymnasium.wrappers.FlattenObservation if you really mean to."
+            )
+
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None:
+            self.replay_buffer_class = RetraceReplayBuffer
+        if not issubclass(self.replay_buffer_class, RetraceReplayBuffer):
+            raise ValueError(
+                f"HMP: replay_buffer_class must be RetraceReplayBuffer or a subclass, got {self.replay_buffer_class}. "
+                "Retrace needs stored behaviour log-probabilities and sequence sampling."
+            )
+        self.replay_buffer_kwargs = {"squash_steps": self.squash_steps, "gamma": self.gamma, **self.replay_buffer_kwargs}
+        self.policy_kwargs.setdefault("random_components_seed", self.seed)
+        super()._setup_model()
+        self._create_aliases()
+        constraints = self.actor.constraints()
+        self.constraint_names = ["selector"] + [name for name, *_ in constraints]
+        initial_multipliers = [self.initial_selector_multiplier] + [
+            DEFAULT_INITIAL_MULTIPLIERS[family][parameter] for _, family, parameter, _ in constraints
+        ]
+        self.constraint_epsilons = th.tensor(
+            [self.epsilon_selector] + [epsilon for *_, epsilon in constraints], device=self.device
+        )
+        self.duals = MPODuals(self.initial_temperature, self.initial_temperature, initial_multipliers).to(self.device)
+        self.dual_optimizer = th.optim.Adam(self.duals.parameters(), lr=self.dual_learning_rate)
+        self._rollout_selection_counts = np.zeros(self.actor.n_components)
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        # SB3 would give every parameter group the same rate; components keep their own rates, scaled by the schedule.
+        current = self.lr_schedule(self._current_progress_remaining)
+        self.logger.record("train/learning_rate", current)
+        initial = self.lr_schedule(1.0)
+        factor = current / initial if initial > 0 else 1.0
+        for optimizer in optimizers if isinstance(optimizers, list) else [optimizers]:
+            for group in optimizer.param_groups:
+                group["lr"] = group.get("base_lr", initial) * factor
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
+        if self.num_timesteps < learning_starts:
+            unscaled = np.array([self.action_space.sample() for _ in range(n_envs)])
+            buffer_actions = self.policy.scale_action(unscaled).astype(np.float32)
+            # Uniform on [-1, 1]^D in the normalized space where all densities are computed.
+            log_probs = np.full(n_envs, -action_dim * np.log(2.0), dtype=np.float32)
+        else:
+            obs_tensor, _ = self.policy.obs_to_tensor(self._last_obs)  # type: ignore[arg-type]
+            actions, log_prob_tensor, chosen = self.policy.act_with_log_prob(obs_tensor)
+            buffer_actions = actions.cpu().numpy().reshape(n_envs, action_dim)
+            log_probs = log_prob_tensor.cpu().numpy()
+            assert self._rollout_selection_counts is not None
+            self._rollout_selection_counts += np.bincount(chosen.cpu().numpy(), minlength=self.actor.n_components)
+        self.replay_buffer.pending_behaviour_log_probs = log_probs
+        # The buffer keeps the raw sample (its density is log_probs); env and critic see it clipped to the box.
+        env_actions = self.policy.unscale_action(np.clip(buffer_actions, -1.0, 1.0))
+        return env_actions, buffer_actions
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, Any]:
+        if (reset_num_timesteps or self._last_obs is None) and self.replay_buffer is not None:
+            # The envs restart, so half-squashed transitions from before would be glued to a new episode.
+            self.replay_buffer.drop_unfinished_transitions()
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    def dump_logs(self) -> None:
+        assert self._rollout_selection_counts is not None
+        total = self._rollout_selection_counts.sum()
+        if total > 0:
+            for name, count in zip(self.actor.component_names(), self._rollout_selection_counts, strict=True):
+                self.logger.record(f"rollout/selected_{name}", count / total)
+        self._rollout_selection_counts[:] = 0
+        super().dump_logs()
+
+    def train(self, gradient_steps: int, batch_size: int = 32) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        statistics: dict[str, list[th.Tensor]] = defaultdict(list)
+        for _ in range(gradient_steps):
+            sequences = self.replay_buffer.sample_sequences(batch_size, self.sequence_length, env=self._vec_normalize_env)
+            for key, value in self._gradient_step(sequences).items():
+                statistics[key].append(value)
+            self._n_updates += 1
+            if self._n_updates % self.target_update_interval == 0:
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), 1.0)
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), 1.0)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self._record_statistics(statistics)
+
+    def _target_q_values(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """
+        :param observations: Shape [B, *obs_shape].
+        :param actions: Shape [N, B, D].
+        :return: Q'(s, a) of the target critic at actions clipped to the box, shape [N, B].
+        """
+        n_samples, batch = actions.shape[:2]
+        repeated = observations.unsqueeze(0).expand(n_samples, *observations.shape).reshape(n_samples * batch, -1)
+        q_values = self.critic_target(repeated, actions.reshape(n_samples * batch, -1).clamp(-1.0, 1.0))[0]
+        return q_values.view(n_samples, batch)
+
+    def _critic_targets(self, sequences: RetraceSequenceSamples, target_q_next_samples: th.Tensor) -> th.Tensor:
+        """
+        Retrace targets for every step of the windows.
+
+        :param target_q_next_samples: Q'(s'_t, a_j) for N target-policy samples at every next state, shape [N, B*T].
+        :return: Shape [B, T].
+        """
+        batch, length = sequences.mask.shape
+        observations = sequences.observations.reshape(batch * length, -1)
+        actions = sequences.actions.reshape(batch * length, -1)
+        with th.no_grad():
+            target_mixture = self.actor_target(observations)
+            target_log_probs = self.actor_target.log_prob(target_mixture, actions.unsqueeze(0)).view(batch, length)
+            target_q = self.critic_target(observations, actions.clamp(-1.0, 1.0))[0].view(batch, length)
+            behaviour = sequences.behaviour_log_probs
+            # An unrecorded behaviour density (NaN) cuts the trace: c = 0.
+            log_ratios = th.where(th.isnan(behaviour), th.full_like(behaviour, -th.inf), target_log_probs - behaviour)
+            next_target_q = th.zeros_like(target_q)
+            next_target_q[:, :-1] = target_q[:, 1:]
+            next_log_ratios = th.full_like(log_ratios, -th.inf)
+            next_log_ratios[:, :-1] = log_ratios[:, 1:]
+            return retrace_targets(
+                sequences.rewards,
+                sequences.discounts,
+                sequences.terminations,
+                sequences.continues,
+                target_q_next_samples.mean(0).view(batch, length),
+                next_target_q,
+                next_log_ratios,
+                self.retrace_lambda,
+            )
+
+    def _gradient_step(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
+        batch, length = sequences.mask.shape
+        mask = sequences.mask.reshape(batch * length)
+        observations = sequences.observations.reshape(batch * length, -1)
+        next_observations = sequences.next_observations.reshape(batch * length, -1)
+        actions = sequences.actions.reshape(batch * length, -1)
+
+        # Policy evaluation (eq. 10): fit Q to Retrace targets. The N target-policy samples at the next states give
+        # V(s') here and serve the E-step below (as in Acme, the policy is improved at the next states).
+        with th.no_grad():
+            target_next = self.actor_target(next_observations)
+            sampled_actions, _ = self.actor_target.sample(target_next, self.n_action_samples)  # [N, B*T, D]
+            sampled_q = self._target_q_values(next_observations, sampled_actions)  # [N, B*T]
+        targets = self._critic_targets(sequences, sampled_q).reshape(batch * length)
+        q_values = self.critic(observations, actions.clamp(-1.0, 1.0))[0].squeeze(-1)
+        critic_loss = masked_mean((q_values - targets) ** 2, mask)
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        self.critic.optimizer.step()
+
+        # E-step (eqs. 2-5): sample weights and the temperature dual.
+        temperature = self.duals.temperature()
+        weights = nonparametric_policy_weights(sampled_q, temperature)
+        temperature_loss = temperature_dual_loss(sampled_q, temperature, self.epsilon, mask)
+        if self.action_penalty:
+            penalty_cost = action_penalty_cost(sampled_actions)
+            penalty_temperature = self.duals.penalty_temperature()
+            weights = weights + nonparametric_policy_weights(penalty_cost, penalty_temperature)
+            temperature_loss = temperature_loss + temperature_dual_loss(
+                penalty_cost, penalty_temperature, self.epsilon_penalty, mask
+            )
+
+        # M-step (eq. 8): weighted maximum likelihood with one decoupled KL trust region per parameter group.
+        online_next = self.actor(next_observations)
+        with th.no_grad():
+            target_component_log_probs = self.actor_target.component_log_probs(target_next, sampled_actions)
+        decoupled = self.actor.decoupled_terms(online_next, target_next, sampled_actions)
+        selector_log_probs = mixture_log_prob(online_next.selector_log_probs, target_component_log_probs)
+        component_log_probs = decoupled_mixture_log_probs(
+            target_next.selector_log_probs, target_component_log_probs, decoupled.log_probs, decoupled.component_index
+        )
+        log_likelihood_losses = weighted_log_likelihood_loss(
+            weights, th.cat([selector_log_probs.unsqueeze(0), component_log_probs]), mask
+        )
+        mean_kl = th.cat(
+            [
+                masked_mean(MixtureActor.selector_kl(target_next, online_next), mask).unsqueeze(0),
+                masked_mean(decoupled.kl, mask),
+            ]
+        )
+        multipliers = self.duals.multipliers()
+        kl_loss, multiplier_loss = kl_trust_region_losses(mean_kl, multipliers, self.constraint_epsilons)
+        policy_loss = log_likelihood_losses.sum() + kl_loss
+
+        self.actor.optimizer.zero_grad()
+        self.dual_optimizer.zero_grad()
+        (policy_loss + temperature_loss.sum() + multiplier_loss).backward()
+        th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        self.actor.optimizer.step()
+        self.dual_optimizer.step()
+        self.duals.project_()
+
+        masked_q = q_values.detach()[mask > 0]
+        return {
+            "critic_loss": critic_loss.detach(),
+            "policy_loss": log_likelihood_losses.detach().sum(),
+            "temperature": temperature.detach().squeeze(),
+            "q_mean": masked_q.mean(),
+            "q_min": masked_q.min(),
+            "q_max": masked_q.max(),
+            "multipliers": multipliers.detach(),
+            "kl_relative": mean_kl.detach() / self.constraint_epsilons,
+            "selector_activation": masked_mean(online_next.selector_log_probs.detach().exp().T, mask),
+        }
+
+    def _record_statistics(self, statistics: dict[str, list[th.Tensor]]) -> None:
+        if not statistics:
+            return
+        means = {key: th.stack(values).mean(0).cpu().numpy() for key, values in statistics.items()}
+        for key in ("critic_loss", "policy_loss", "temperature", "q_mean"):
+            self.logger.record(f"train/{key}", float(means[key]))
+        self.logger.record("train/q_min", float(th.stack(statistics["q_min"]).min()))
+        self.logger.record("train/q_max", float(th.stack(statistics["q_max"]).max()))
+        for name, multiplier, kl_relative in zip(
+            self.constraint_names, means["multipliers"], means["kl_relative"], strict=True
+        ):
+            self.logger.record(f"train/lambda/{name}", float(multiplier))
+            self.logger.record(f"train/kl_over_epsilon/{name}", float(kl_relative))
+        for name, activation in zip(self.actor.component_names(), means["selector_activation"], strict=True):
+            self.logger.record(f"train/selector_activation/{name}", float(activation))
+
+    def learn(
+        self: SelfHMP,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "HMP",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfHMP:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "actor",
+            "actor_target",
+            "critic",
+            "critic_target",
+            "duals",
+            "dual_optimizer",
+            "constraint_epsilons",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "actor.optimizer", "critic.optimizer", "duals", "dual_optimizer"], []

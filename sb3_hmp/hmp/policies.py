@@ -1,0 +1,436 @@
+"""Networks of HMP: the mixture actor (selector and component groups), the critic, and the policy container."""
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from sb3_hmp.common.components import ComponentFamily, DistributionParams, with_online_parameter
+from sb3_hmp.common.mixture import categorical_kl_divergence, mixture_log_prob
+from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS
+from sb3_hmp.hmp.component_specs import ACTIVATIONS, ComponentSpec, group_key, make_family, resolve_components
+
+# Output layers start near zero so every component starts at its configured initial spread, whatever the state
+# (Acme initializes its policy heads the same way).
+OUTPUT_LAYER_INIT_SCALE = 1e-2
+
+
+class ComponentGroupNetwork(nn.Module):
+    """
+    Networks of G components with identical architecture, run as one batched matmul. Each component keeps its own
+    ``nn.Linear`` layers (so it can have its own learning rate and be read in a state dict); their weights are stacked
+    at every forward pass, which costs one copy of a few small matrices.
+
+    :param input_dim: Size of the features.
+    :param specs: Validated specs of the G components.
+    :param family: The family they share.
+    """
+
+    def __init__(self, input_dim: int, specs: list[ComponentSpec], family: ComponentFamily) -> None:
+        super().__init__()
+        self.activation = ACTIVATIONS[specs[0]["activation"]]()
+        widths = [input_dim, *specs[0]["net_arch"], family.raw_output_dim]
+        self.members = nn.ModuleList()
+        for spec in specs:
+            layers = nn.ModuleList(nn.Linear(widths[i], widths[i + 1]) for i in range(len(widths) - 1))
+            output_layer = layers[-1]
+            assert isinstance(output_layer, nn.Linear)
+            with th.no_grad():
+                output_layer.weight.mul_(OUTPUT_LAYER_INIT_SCALE)
+                output_layer.bias.copy_(family.initial_raw_bias(spec))
+            if spec["distractor"]:
+                layers.requires_grad_(False)
+            self.members.append(layers)
+        self.n_layers = len(widths) - 1
+
+    def forward(self, features: th.Tensor) -> th.Tensor:
+        """
+        :param features: Shape [B, input_dim].
+        :return: Raw head outputs, shape [G, B, raw_output_dim].
+        """
+        hidden = features.unsqueeze(0)
+        for layer_index in range(self.n_layers):
+            weight = th.stack([member[layer_index].weight for member in self.members])  # type: ignore[index]
+            bias = th.stack([member[layer_index].bias for member in self.members])  # type: ignore[index]
+            hidden = th.matmul(hidden, weight.transpose(1, 2)) + bias.unsqueeze(1)
+            if layer_index < self.n_layers - 1:
+                hidden = self.activation(hidden)
+        return hidden
+
+
+@dataclass
+class MixtureDistribution:
+    """
+    The mixture for a batch of B states: selector log-probabilities and the parameters of every component group.
+    Components are ordered group by group (``MixtureActor.component_specs`` gives that order).
+    """
+
+    selector_log_probs: th.Tensor  # [B, M]
+    group_params: list[DistributionParams]
+
+
+@dataclass
+class DecoupledTerms:
+    """
+    What the decoupled M-step needs for P = sum over trainable components of their parameter groups.
+
+    ``log_probs[p]`` is log pi^L_c(a|s) of component ``component_index[p]`` with parameter group p online and the
+    others at their target values; ``kl[p]`` is the matching KL(target || decoupled) per state.
+    """
+
+    log_probs: th.Tensor  # [P, N, B]
+    kl: th.Tensor  # [P, B]
+    component_index: th.Tensor  # [P]
+
+
+class MixtureActor(nn.Module):
+    """
+    pi(a|s) = sum_i pi^H(i|s) pi^L(a|s, i) (eq. 1), with a state-conditioned or unconditional selector.
+
+    :param features_extractor: Extracts features from observations.
+    :param features_dim: Size of the features.
+    :param action_dim: Number of action dimensions.
+    :param component_specs: Validated specs, in the user's order.
+    :param selector: ``"conditional"`` for pi^H(i|s), ``"unconditional"`` for state-independent logits pi^H(i).
+    :param selector_net_arch: Hidden layers of the conditional selector.
+    :param ball_radius: Radius delta of the pseudo-densities (eq. 9).
+    """
+
+    def __init__(
+        self,
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        action_dim: int,
+        component_specs: list[ComponentSpec],
+        selector: str = "conditional",
+        selector_net_arch: list[int] | None = None,
+        ball_radius: float = DEFAULT_BALL_RADIUS,
+    ) -> None:
+        super().__init__()
+        self.features_extractor = features_extractor
+        self.action_dim = action_dim
+        keys: dict[tuple, list[int]] = {}
+        for index, spec in enumerate(component_specs):
+            keys.setdefault(group_key(spec), []).append(index)
+        self.user_index_of_component = [index for members in keys.values() for index in members]
+        self.component_specs = [component_specs[index] for index in self.user_index_of_component]
+        self.n_components = len(self.component_specs)
+        self.families: list[ComponentFamily] = []
+        self.group_sizes: list[int] = []
+        self.group_networks = nn.ModuleList()
+        for members in keys.values():
+            specs = [component_specs[index] for index in members]
+            family = make_family(specs[0], action_dim, ball_radius)
+            self.families.append(family)
+            self.group_sizes.append(len(members))
+            self.group_networks.append(ComponentGroupNetwork(features_dim, specs, family))
+        trainable = [not spec["distractor"] for spec in self.component_specs]
+        self.register_buffer("trainable_components", th.tensor(trainable), persistent=False)
+
+        self.selector = selector
+        self.selector_net: nn.Module
+        if selector == "conditional":
+            arch = [200] if selector_net_arch is None else selector_net_arch
+            layers = create_mlp(features_dim, self.n_components, arch, nn.ELU)
+            self.selector_net = nn.Sequential(*layers)
+            with th.no_grad():
+                # A uniform selector at initialization: no component is favoured before any data.
+                output_layer = self.selector_net[-1]
+                assert isinstance(output_layer, nn.Linear)
+                output_layer.weight.mul_(OUTPUT_LAYER_INIT_SCALE)
+                output_layer.bias.zero_()
+        elif selector == "unconditional":
+            self.selector_logits = nn.Parameter(th.zeros(self.n_components))
+        else:
+            raise ValueError(f"selector must be 'conditional' or 'unconditional', got {selector!r}.")
+
+    def component_names(self) -> list[str]:
+        """:return: One readable name per component, in internal order, e.g. ``"0_gaussian"`` (0 is the user's index)."""
+        return [
+            f"{index}_{spec['type']}" for index, spec in zip(self.user_index_of_component, self.component_specs, strict=True)
+        ]
+
+    def constraints(self) -> list[tuple[str, str, str, float]]:
+        """
+        The decoupled KL constraints of the components, in the order of ``decoupled_terms`` (group, then parameter,
+        then component); the selector's constraint is handled separately.
+
+        :return: (name, family, parameter, epsilon_p) per constraint, e.g. ``("0_gaussian/mean", "gaussian", "mean", 2.5e-3)``.
+        """
+        table = []
+        names = self.component_names()
+        offset = 0
+        for family, size in zip(self.families, self.group_sizes, strict=True):
+            for parameter_name in family.parameter_names:
+                for index in range(offset, offset + size):
+                    spec = self.component_specs[index]
+                    if not spec["distractor"]:
+                        table.append(
+                            (
+                                f"{names[index]}/{parameter_name}",
+                                spec["type"],
+                                parameter_name,
+                                spec["kl_bounds"][parameter_name],
+                            )
+                        )
+            offset += size
+        return table
+
+    def forward(self, obs: PyTorchObs) -> MixtureDistribution:
+        features = self.features_extractor(obs)
+        if self.selector == "conditional":
+            selector_logits = self.selector_net(features)
+        else:
+            selector_logits = self.selector_logits.expand(features.shape[0], -1)
+        group_params = [
+            family.distribution_params(network(features))
+            for family, network in zip(self.families, self.group_networks, strict=True)
+        ]
+        return MixtureDistribution(selector_logits.log_softmax(-1), group_params)
+
+    def component_log_probs(self, mixture: MixtureDistribution, actions: th.Tensor) -> th.Tensor:
+        """
+        :param actions: Shape [N, B, D].
+        :return: log pi^L_i(a|s) of every component, shape [M, N, B].
+        """
+        return th.cat(
+            [family.log_prob(params, actions) for family, params in zip(self.families, mixture.group_params, strict=True)]
+        )
+
+    def log_prob(self, mixture: MixtureDistribution, actions: th.Tensor) -> th.Tensor:
+        """
+        :param actions: Shape [N, B, D].
+        :return: Mixture log-(pseudo-)densities, shape [N, B].
+        """
+        return mixture_log_prob(mixture.selector_log_probs, self.component_log_probs(mixture, actions))
+
+    def sample(self, mixture: MixtureDistribution, n_samples: int) -> tuple[th.Tensor, th.Tensor]:
+        """
+        Pick a component from the selector, then an action from it.
+
+        :return: Actions [N, B, D] (no gradient) and the chosen component indices [N, B].
+        """
+        with th.no_grad():
+            all_samples = th.cat(
+                [family.sample(params, n_samples) for family, params in zip(self.families, mixture.group_params, strict=True)]
+            )  # [M, N, B, D]
+            chosen = th.distributions.Categorical(logits=mixture.selector_log_probs).sample((n_samples,))  # [N, B]
+            index = chosen.unsqueeze(0).unsqueeze(-1).expand(1, *all_samples.shape[1:])
+            return all_samples.gather(0, index).squeeze(0), chosen
+
+    def mode(self, mixture: MixtureDistribution) -> tuple[th.Tensor, th.Tensor]:
+        """
+        :return: The mode of the component the selector ranks highest [B, D], and that component's index [B].
+        """
+        modes = th.cat([family.mode(params) for family, params in zip(self.families, mixture.group_params, strict=True)])
+        best = mixture.selector_log_probs.argmax(-1)
+        return modes[best, th.arange(best.shape[0], device=best.device)], best
+
+    def decoupled_terms(self, online: MixtureDistribution, target: MixtureDistribution, actions: th.Tensor) -> DecoupledTerms:
+        """
+        Evaluate every trainable parameter group online with all others at their target values (eq. 8 decoupling).
+
+        :param online: The online mixture.
+        :param target: The target mixture (no gradient).
+        :param actions: Shape [N, B, D].
+        """
+        log_probs, kls, indices = [], [], []
+        offset = 0
+        for family, size, online_params, target_params in zip(
+            self.families, self.group_sizes, online.group_params, target.group_params, strict=True
+        ):
+            rows = self.trainable_components[offset : offset + size]
+            for parameter_name in family.parameter_names:
+                decoupled = with_online_parameter(target_params, online_params, parameter_name)
+                log_probs.append(family.log_prob(decoupled, actions)[rows])
+                kls.append(family.kl_divergence(target_params, decoupled)[rows])
+                indices.append(th.arange(offset, offset + size, device=rows.device)[rows])
+            offset += size
+        return DecoupledTerms(th.cat(log_probs), th.cat(kls), th.cat(indices))
+
+    @staticmethod
+    def selector_kl(target: MixtureDistribution, online: MixtureDistribution) -> th.Tensor:
+        """:return: KL(pi^H_target || pi^H_online) per state, shape [B]."""
+        return categorical_kl_divergence(target.selector_log_probs, online.selector_log_probs)
+
+
+class HMPPolicy(BasePolicy):
+    """
+    Policy container of HMP: the mixture actor, its target copy, the critic Q(s, a) and its target copy.
+
+    :param observation_space: Observation space.
+    :param action_space: Action space (a bounded Box).
+    :param lr_schedule: Schedule of the policy learning rate (the default of components without their own).
+    :param components: A preset name (``"MPO"``, ``"RHPO"``, ``"NC2"``, ``"NC9"``, ``"NKCD"``, ...), ``"random:K"``, or a
+        list of component specs (see ``sb3_hmp.hmp.component_specs``).
+    :param selector: ``"conditional"`` (pi^H(i|s)) or ``"unconditional"`` (state-independent logits).
+    :param selector_net_arch: Hidden layers of the conditional selector.
+    :param critic_net_arch: Hidden layers of the critic.
+    :param critic_activation_fn: Activation of the critic.
+    :param critic_learning_rate: Learning rate of the critic (None: the policy learning rate).
+    :param ball_radius: Radius delta of the pseudo-densities of discrete components (eq. 9).
+    :param random_components_seed: Seed of ``"random:K"`` draws.
+    :param features_extractor_class: Features extractor, shared by nothing (actor and critic each get one).
+    :param features_extractor_kwargs: Its keyword arguments.
+    :param normalize_images: Whether to divide image observations by 255.
+    :param optimizer_class: Optimizer of the actor and the critic.
+    :param optimizer_kwargs: Its keyword arguments.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        components: str | list[dict[str, Any]] = "NKCD",
+        selector: str = "conditional",
+        selector_net_arch: list[int] | None = None,
+        critic_net_arch: list[int] | None = None,
+        critic_activation_fn: type[nn.Module] = nn.ELU,
+        critic_learning_rate: float | None = None,
+        ball_radius: float = DEFAULT_BALL_RADIUS,
+        random_components_seed: int | None = None,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+            normalize_images=normalize_images,
+        )
+        if not (isinstance(ball_radius, float | int) and 0 < ball_radius <= 1):
+            raise ValueError(f"ball_radius must be in (0, 1], got {ball_radius!r}. The paper uses 0.1.")
+        self.component_specs = resolve_components(components, random_components_seed)
+        self.selector = selector
+        self.selector_net_arch = selector_net_arch
+        self.critic_net_arch = [256, 256] if critic_net_arch is None else critic_net_arch
+        self.critic_activation_fn = critic_activation_fn
+        self.critic_learning_rate = critic_learning_rate
+        self.ball_radius = float(ball_radius)
+        self.random_components_seed = random_components_seed
+        self._build(lr_schedule)
+
+    def _make_actor(self) -> MixtureActor:
+        features_extractor = self.make_features_extractor()
+        return MixtureActor(
+            features_extractor,
+            features_extractor.features_dim,
+            get_action_dim(self.action_space),
+            self.component_specs,
+            self.selector,
+            self.selector_net_arch,
+            self.ball_radius,
+        ).to(self.device)
+
+    def _make_critic(self) -> ContinuousCritic:
+        features_extractor = self.make_features_extractor()
+        return ContinuousCritic(
+            self.observation_space,
+            self.action_space,  # type: ignore[arg-type]
+            net_arch=self.critic_net_arch,
+            features_extractor=features_extractor,
+            features_dim=features_extractor.features_dim,
+            activation_fn=self.critic_activation_fn,
+            normalize_images=self.normalize_images,
+            n_critics=1,
+            share_features_extractor=False,
+        ).to(self.device)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.actor = self._make_actor()
+        self.actor_target = self._make_actor()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.actor_target.requires_grad_(False)
+        self.critic = self._make_critic()
+        self.critic_target = self._make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+
+        default_lr = lr_schedule(1)
+        # One parameter group per component so each keeps its own learning rate (paper section 5.3).
+        param_groups: list[dict[str, Any]] = []
+        offset = 0
+        for network, size in zip(self.actor.group_networks, self.actor.group_sizes, strict=True):
+            for row, member in enumerate(network.members):  # type: ignore[attr-defined]
+                spec = self.actor.component_specs[offset + row]
+                if spec["distractor"]:
+                    continue
+                lr = default_lr if spec["learning_rate"] is None else spec["learning_rate"]
+                param_groups.append({"params": list(member.parameters()), "lr": lr, "base_lr": lr})
+            offset += size
+        selector_params = [p for name, p in self.actor.named_parameters() if not name.startswith("group_networks")]
+        param_groups.append({"params": selector_params, "lr": default_lr, "base_lr": default_lr})
+        self.actor.optimizer = self.optimizer_class(param_groups, lr=default_lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
+        critic_lr = default_lr if self.critic_learning_rate is None else self.critic_learning_rate
+        self.critic.optimizer = self.optimizer_class(
+            [{"params": list(self.critic.parameters()), "lr": critic_lr, "base_lr": critic_lr}],
+            lr=critic_lr,
+            **self.optimizer_kwargs,  # type: ignore[call-arg]
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                components=copy.deepcopy(self.component_specs),
+                selector=self.selector,
+                selector_net_arch=self.selector_net_arch,
+                critic_net_arch=self.critic_net_arch,
+                critic_activation_fn=self.critic_activation_fn,
+                critic_learning_rate=self.critic_learning_rate,
+                ball_radius=self.ball_radius,
+                random_components_seed=self.random_components_seed,
+                lr_schedule=self._dummy_schedule,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+            )
+        )
+        return data
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._predict(obs, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        mixture = self.actor(observation)
+        if deterministic:
+            actions, _ = self.actor.mode(mixture)
+        else:
+            actions = self.actor.sample(mixture, 1)[0].squeeze(0)
+        return actions.clamp(-1.0, 1.0)
+
+    def act_with_log_prob(self, observation: PyTorchObs) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """
+        Sample behaviour actions for data collection.
+
+        :return: Raw actions [B, D] (Gaussian samples may leave [-1, 1]; the env gets them clipped), their log-density
+            under the full mixture with pseudo-densities [B], and the chosen components [B].
+        """
+        with th.no_grad():
+            mixture = self.actor(observation)
+            actions, chosen = self.actor.sample(mixture, 1)
+            return actions.squeeze(0), self.actor.log_prob(mixture, actions).squeeze(0), chosen.squeeze(0)
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actor.train(mode)
+        self.critic.train(mode)
+        self.training = mode
+
+
+MlpPolicy = HMPPolicy
