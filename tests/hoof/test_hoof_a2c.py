@@ -1,0 +1,200 @@
+import copy
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import A2C
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.sb2_compat.rmsprop_tf_like import RMSpropTFLike
+from torch import nn
+from torch.nn.utils import parameters_to_vector
+
+from sb3_hmp.hoof import HOOF_A2C
+from sb3_hmp.hoof.hoof_a2c import clone_optimizer_state
+
+TF_RMSPROP = dict(optimizer_class=RMSpropTFLike, optimizer_kwargs=dict(alpha=0.99, eps=1e-5, weight_decay=0))
+OPTIMIZERS = {
+    "RMSpropTFLike": TF_RMSPROP,
+    "RMSprop": dict(optimizer_class=th.optim.RMSprop, optimizer_kwargs=dict(alpha=0.99, eps=1e-5)),
+    "Adam": dict(optimizer_class=th.optim.Adam, optimizer_kwargs=dict(eps=1e-5)),
+    "SGD-momentum": dict(optimizer_class=th.optim.SGD, optimizer_kwargs=dict(momentum=0.9)),
+}
+
+
+@pytest.mark.parametrize("optimizer_name", list(OPTIMIZERS))
+def test_optimizer_step_at_rate_alpha_is_alpha_times_the_unit_step(optimizer_name):
+    th.manual_seed(0)
+    network = nn.Sequential(nn.Linear(3, 8), nn.Tanh(), nn.Linear(8, 2))
+    settings = OPTIMIZERS[optimizer_name]
+    optimizer = settings["optimizer_class"](network.parameters(), lr=1.0, **settings["optimizer_kwargs"])
+    inputs, targets = th.randn(16, 3), th.randn(16, 2)
+
+    def clipped_step(learning_rate: float) -> None:
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate
+        optimizer.zero_grad()
+        nn.functional.mse_loss(network(inputs), targets).backward()
+        th.nn.utils.clip_grad_norm_(network.parameters(), 0.5)
+        optimizer.step()
+
+    for _ in range(3):  # non-trivial optimizer state (moments, momentum)
+        clipped_step(1e-3)
+    start_parameters = parameters_to_vector(network.parameters()).detach().clone()
+    start_network, start_state = copy.deepcopy(network.state_dict()), clone_optimizer_state(optimizer.state_dict())
+    clipped_step(1.0)
+    unit_step = parameters_to_vector(network.parameters()).detach() - start_parameters
+    unit_state = clone_optimizer_state(optimizer.state_dict())
+
+    network.load_state_dict(start_network)
+    optimizer.load_state_dict(clone_optimizer_state(start_state))
+    clipped_step(0.0137)
+    step = parameters_to_vector(network.parameters()).detach() - start_parameters
+    assert th.linalg.norm(unit_step) > 1e-3
+    th.testing.assert_close(step, 0.0137 * unit_step, atol=1e-7, rtol=1e-5)
+    # The state carried to the next update does not depend on the rate either.
+    for slot, unit_slot in zip(optimizer.state_dict()["state"].values(), unit_state["state"].values(), strict=True):
+        for key, value in slot.items():
+            if isinstance(value, th.Tensor) and value.numel() > 1:
+                th.testing.assert_close(value, unit_slot[key])
+
+
+@pytest.mark.parametrize("optimizer_name", ["RMSpropTFLike", "Adam"])
+def test_hoof_update_equals_a2c_step_at_the_chosen_rate(optimizer_name):
+    env = make_vec_env("Pendulum-v1", n_envs=4, seed=0)
+    model = HOOF_A2C("MlpPolicy", env, n_lr_candidates=8, seed=0, policy_kwargs=OPTIMIZERS[optimizer_name])
+    model.learn(4 * 5 * 3)
+    before = {}
+    hoof_train = model.train
+
+    def train_with_snapshot() -> None:
+        before["policy"] = copy.deepcopy(model.policy.state_dict())
+        before["optimizer"] = clone_optimizer_state(model.policy.optimizer.state_dict())
+        before["buffer"] = copy.deepcopy(model.rollout_buffer)
+        hoof_train()
+
+    model.train = train_with_snapshot
+    model.learn(4 * 5, reset_num_timesteps=False)
+    chosen_rate = model.hyperparameter_history[-1]["learning_rate"]
+
+    replay = A2C("MlpPolicy", env, learning_rate=chosen_rate, ent_coef=0.01, seed=0, policy_kwargs=OPTIMIZERS[optimizer_name])
+    replay.set_logger(configure(None, [""]))
+    replay.policy.load_state_dict(before["policy"])
+    replay.policy.optimizer.load_state_dict(before["optimizer"])
+    replay.rollout_buffer = before["buffer"]
+    replay.train()
+    th.testing.assert_close(
+        parameters_to_vector(replay.policy.parameters()), parameters_to_vector(model.policy.parameters()), atol=1e-6, rtol=1e-5
+    )
+
+
+def test_beats_a2c_with_a_bad_fixed_learning_rate():
+    returns = {}
+    for name in ("hoof", "a2c"):
+        env = make_vec_env("CartPole-v1", n_envs=8, seed=1)
+        if name == "hoof":
+            model = HOOF_A2C("MlpPolicy", env, n_lr_candidates=20, seed=1)
+        else:
+            model = A2C("MlpPolicy", env, learning_rate=1e-5, ent_coef=0.01, seed=1, policy_kwargs=TF_RMSPROP)
+        model.learn(10_000)
+        returns[name] = np.mean([episode["r"] for episode in model.ep_info_buffer])
+    # Measured: HOOF about 38, the stuck A2C about 21 (a random CartPole policy scores about 22).
+    assert returns["hoof"] > returns["a2c"] + 10, returns
+
+
+@pytest.mark.slow
+def test_beats_a2c_with_too_small_and_too_large_learning_rates_over_seeds():
+    for seed in (0, 1, 2):
+        returns = {}
+        for name, learning_rate in (("hoof", None), ("small", 1e-5), ("large", 1.0)):
+            env = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
+            if learning_rate is None:
+                model = HOOF_A2C("MlpPolicy", env, seed=seed)
+            else:
+                model = A2C("MlpPolicy", env, learning_rate=learning_rate, ent_coef=0.01, seed=seed, policy_kwargs=TF_RMSPROP)
+            model.learn(50_000)
+            returns[name] = np.mean([episode["r"] for episode in model.ep_info_buffer])
+        assert returns["hoof"] > 1.5 * max(returns["small"], returns["large"]), (seed, returns)
+
+
+def test_logs_the_chosen_hyperparameters_at_every_update(tmp_path):
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+    model = HOOF_A2C("MlpPolicy", env, n_lr_candidates=5, ent_coef_upper_bound=0.1, n_ent_coef_candidates=3, seed=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(2 * 5 * 6, log_interval=1)
+    # SB3 dumps the log before each update, so row i holds what update i - 1 chose (row 0 precedes any update).
+    rows = np.genfromtxt(tmp_path / "progress.csv", delimiter=",", names=True)[1:]
+    history = model.hyperparameter_history[:-1]
+    assert len(rows) == len(history) == 5
+    np.testing.assert_allclose(rows["hooflearning_rate"], [entry["learning_rate"] for entry in history], rtol=1e-5)
+    np.testing.assert_allclose(rows["trainlearning_rate"], rows["hooflearning_rate"], rtol=1e-5)
+    np.testing.assert_allclose(rows["hoofent_coef"], [entry["ent_coef"] for entry in history], rtol=1e-5)
+    assert np.all((rows["hooflearning_rate"] > 0) & (rows["hooflearning_rate"] < rows["hooflr_upper_bound"]))
+    assert np.all((rows["hoofent_coef"] > 0) & (rows["hoofent_coef"] < 0.1))
+    assert np.all((rows["hoofkl"] < 0.03) | (rows["hoofkl_rejection_fraction"] == 1))
+    assert np.all((rows["hoofeffective_sample_size"] >= 1) & (rows["hoofeffective_sample_size"] <= 2 + 1e-9))
+    np.testing.assert_array_equal(rows["trainn_updates"], np.arange(1, 6))
+
+
+def test_upper_bound_adapts_to_kl_rejections():
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+    strict = HOOF_A2C("MlpPolicy", env, n_lr_candidates=5, max_kl=1e-30, seed=0)
+    strict.learn(2 * 5)
+    # Every candidate breaks the limit: the fallback is the smallest rate and the bound shrinks by 1.25.
+    assert strict.lr_upper_bound == pytest.approx(0.01 / 1.25)
+    assert strict.hyperparameter_history[0]["kl_rejection_fraction"] == 1.0
+    loose = HOOF_A2C("MlpPolicy", env, n_lr_candidates=5, max_kl=1e30, seed=0)
+    loose.learn(2 * 5 * 2)
+    assert loose.lr_upper_bound == pytest.approx(0.01 * 1.25**2)
+    unconstrained = HOOF_A2C("MlpPolicy", env, n_lr_candidates=5, max_kl=None, seed=0)
+    unconstrained.learn(2 * 5 * 2)
+    assert unconstrained.lr_upper_bound == 0.01
+
+
+def test_save_and_load_round_trip(tmp_path):
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+    model = HOOF_A2C("MlpPolicy", env, n_lr_candidates=5, seed=0)
+    model.learn(2 * 5 * 4)
+    observations = env.observation_space.sample()[None].repeat(3, axis=0)
+    expected_actions, _ = model.predict(observations, deterministic=True)
+    model.save(tmp_path / "hoof_a2c")
+    loaded = HOOF_A2C.load(tmp_path / "hoof_a2c", env=env)
+    actions, _ = loaded.predict(observations, deterministic=True)
+    np.testing.assert_allclose(actions, expected_actions)
+    assert loaded.lr_upper_bound == model.lr_upper_bound
+    assert loaded.n_lr_candidates == 5
+    assert loaded.policy.optimizer.__class__ is RMSpropTFLike
+    loaded.learn(2 * 5 * 2, reset_num_timesteps=False)
+    assert len(loaded.hyperparameter_history) == 2
+
+
+@pytest.mark.parametrize(
+    ("settings", "field"),
+    [
+        (dict(lr_upper_bound=0.0), "lr_upper_bound"),
+        (dict(n_lr_candidates=0), "n_lr_candidates"),
+        (dict(ent_coef_upper_bound=-1.0), "ent_coef_upper_bound"),
+        (dict(max_kl=0.0), "max_kl"),
+        (dict(bound_adaptation_factor=1.0), "bound_adaptation_factor"),
+        (dict(max_rejection_fraction=1.0), "max_rejection_fraction"),
+    ],
+)
+def test_invalid_settings_are_rejected_by_name(settings, field):
+    with pytest.raises(ValueError, match=field):
+        HOOF_A2C("MlpPolicy", "Pendulum-v1", **settings)
+
+
+def test_unsupported_spaces_are_rejected():
+    with pytest.raises(ValueError, match="Dict observation"):
+        HOOF_A2C("MultiInputPolicy", make_vec_env("Pendulum-v1", wrapper_class=DictObservation))
+
+
+class DictObservation:
+    """Wraps Pendulum's observation in a Dict space."""
+
+    def __new__(cls, env):
+        from gymnasium import spaces
+        from gymnasium.wrappers import TransformObservation
+
+        space = spaces.Dict({"state": env.observation_space})
+        return TransformObservation(env, lambda observation: {"state": observation}, space)
