@@ -23,4 +23,8 @@ for _domain, _task in DMC_TASKS:
     # No max_episode_steps: dm_control enforces its own time limit and reports it as truncation.
     _register(dmc_env_id(_domain, _task), "sb3_hmp.envs.dmc:DMCEnv", kwargs={"domain": _domain, "task": _task})
 
+for _task in ("walk", "run"):
+    # 1000 control steps of 20 ms: legged_gym's 20 s episodes.
+    _register(f"sb3_hmp/anymal-{_task}-v0", "sb3_hmp.envs.anymal:AnymalEnv", kwargs={"task": _task}, max_episode_steps=1000)
+
 __all__ = ["DMC_TASKS", "dmc_env_id"]
