@@ -11,6 +11,7 @@ from typing import Any
 import gymnasium as gym
 
 from sb3_hmp.envs.dmc import DMC_TASKS, dmc_env_id
+from sb3_hmp.envs.metaworld import EPISODE_STEPS, GOAL_MODES, METAWORLD_TASKS, metaworld_env_id
 
 
 def _register(env_id: str, entry_point: str, **kwargs: Any) -> None:
@@ -27,4 +28,13 @@ for _task in ("walk", "run"):
     # 1000 control steps of 20 ms: legged_gym's 20 s episodes.
     _register(f"sb3_hmp/anymal-{_task}-v0", "sb3_hmp.envs.anymal:AnymalEnv", kwargs={"task": _task}, max_episode_steps=1000)
 
-__all__ = ["DMC_TASKS", "dmc_env_id"]
+for _task in METAWORLD_TASKS:
+    for _goal in GOAL_MODES:
+        _register(
+            metaworld_env_id(_task, _goal),
+            "sb3_hmp.envs.metaworld:make_metaworld_env",
+            kwargs={"task": _task, "goal": _goal},
+            max_episode_steps=EPISODE_STEPS,
+        )
+
+__all__ = ["DMC_TASKS", "METAWORLD_TASKS", "dmc_env_id", "metaworld_env_id"]
