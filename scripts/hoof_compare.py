@@ -339,6 +339,9 @@ def parse_arguments() -> argparse.Namespace:
     parser.add_argument("--tasks", nargs="+", default=TASKS, help="Gymnasium ids")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=1_000_000, help="environment steps per run")
+    parser.add_argument(
+        "--hmp-steps", type=int, default=None, help="HMP's budget if it must differ from --steps (HMP updates every step)"
+    )
     parser.add_argument("--algorithms", nargs="+", default=ALGORITHMS, choices=ALGORITHMS)
     parser.add_argument("--out", type=Path, default=Path("logs/hoof_compare"))
     arguments = parser.parse_args()
@@ -347,6 +350,10 @@ def parse_arguments() -> argparse.Namespace:
         parser.error(f"--tasks: unknown Gymnasium ids {unknown}; e.g. {' '.join(TASKS)}")
     if arguments.steps <= 0:
         parser.error(f"--steps must be positive, got {arguments.steps}")
+    if arguments.hmp_steps is None:
+        arguments.hmp_steps = arguments.steps
+    if arguments.hmp_steps <= 0:
+        parser.error(f"--hmp-steps must be positive, got {arguments.hmp_steps}")
     return arguments
 
 
@@ -362,7 +369,8 @@ def main() -> None:
     records: list[dict[str, Any]] = [
         record
         for record in (json.loads(results_path.read_text()) if results_path.exists() else [])
-        if record["steps"] == arguments.steps and (record["algorithm"], record["task"], record["seed"]) not in planned
+        if record["steps"] in (arguments.steps, arguments.hmp_steps)
+        and (record["algorithm"], record["task"], record["seed"]) not in planned
     ]
     for task in arguments.tasks:
         for seed in arguments.seeds:
@@ -370,7 +378,8 @@ def main() -> None:
                 if algorithm == "hmp" and hmp_class is None:
                     continue
                 try:
-                    records.append(run_one(algorithm, task, seed, arguments.steps, hmp_class))
+                    steps = arguments.hmp_steps if algorithm == "hmp" else arguments.steps
+                    records.append(run_one(algorithm, task, seed, steps, hmp_class))
                 except Exception as error:
                     if algorithm != "hmp":
                         raise
