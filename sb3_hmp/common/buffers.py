@@ -86,6 +86,8 @@ class RetraceReplayBuffer(ReplayBuffer):
     ) -> None:
         log_probs = self.pending_behaviour_log_probs
         self.pending_behaviour_log_probs = None
+        if isinstance(infos, dict):  # ``ReplayBuffer.extend`` hands over one env's info dict
+            infos = [infos]
         obs, next_obs = np.asarray(obs), np.asarray(next_obs)
         action = np.asarray(action).reshape((self.n_envs, self.action_dim))
         reward, done = np.asarray(reward).reshape(self.n_envs), np.asarray(done).reshape(self.n_envs)

@@ -37,9 +37,20 @@ def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th
     :param radius: Ball radius delta (0.1 in the paper).
     :return: Log pseudo-densities, broadcast shape of ``bin_log_probs.shape[:-1]`` and ``actions``.
     """
-    distance = (actions.clamp(-1.0, 1.0).unsqueeze(-1) - centres).abs()
-    in_ball = distance <= radius
-    scores = bin_log_probs - ball_lengths_in_box(centres, radius).log()
+    actions = actions.clamp(-1.0, 1.0)
+    n_bins = centres.shape[0]
+    log_lengths = ball_lengths_in_box(centres, radius).log()
+    spacing = 2.0 / (n_bins - 1)
+    if 2.0 * radius <= spacing:
+        # Disjoint balls: only the nearest centre can contain the action, so a gather replaces the sum over bins.
+        nearest = ((actions + 1.0) / spacing).round().long().clamp(0, n_bins - 1)
+        shape = th.broadcast_shapes(bin_log_probs.shape[:-1], actions.shape)
+        scores = bin_log_probs.expand(*shape, n_bins).gather(-1, nearest.expand(shape).unsqueeze(-1)).squeeze(-1)
+        in_ball = (actions - centres[nearest]).abs() <= radius
+        log_density = scores - log_lengths[nearest]
+        return th.where(in_ball, log_density, th.full_like(log_density, LOG_PSEUDO_DENSITY_FLOOR))
+    in_balls = (actions.unsqueeze(-1) - centres).abs() <= radius
+    scores = bin_log_probs - log_lengths
     # Masking with a finite value (not -inf) keeps the logsumexp gradient finite when no ball contains the action.
-    masked = th.where(in_ball, scores, th.full_like(scores, _MASKED))
+    masked = th.where(in_balls, scores, th.full_like(scores, _MASKED))
     return th.logsumexp(masked, dim=-1).clamp(min=LOG_PSEUDO_DENSITY_FLOOR)

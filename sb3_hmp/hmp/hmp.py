@@ -28,7 +28,7 @@ from sb3_hmp.common.mpo_losses import (
 )
 from sb3_hmp.common.retrace import retrace_targets
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
-from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MlpPolicy
+from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy
 
 SelfHMP = TypeVar("SelfHMP", bound="HMP")
 
@@ -328,48 +328,63 @@ class HMP(OffPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self._record_statistics(statistics)
 
-    def _target_q_values(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _target_evaluations(
+        self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor
+    ) -> tuple[MixtureDistribution, th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """
-        :param observations: Shape [B, *obs_shape].
-        :param actions: Shape [N, B, D].
-        :return: Q'(s, a) of the target critic at actions clipped to the box, shape [N, B].
-        """
-        n_samples, batch = actions.shape[:2]
-        repeated = observations.unsqueeze(0).expand(n_samples, *observations.shape).reshape(n_samples * batch, -1)
-        q_values = self.critic_target(repeated, actions.reshape(n_samples * batch, -1).clamp(-1.0, 1.0))[0]
-        return q_values.view(n_samples, batch)
+        Everything the targets need, with one pass of the target actor and one of the target critic over the states
+        and next states together (fewer, larger matmuls are faster on CPU).
 
-    def _critic_targets(self, sequences: RetraceSequenceSamples, target_q_next_samples: th.Tensor) -> th.Tensor:
+        :param observations: s_t, shape [B*T, *obs_shape].
+        :param actions: Stored behaviour actions a_t, shape [B*T, D].
+        :param next_observations: s'_t, shape [B*T, *obs_shape].
+        :return: The target mixture at s'_t, N samples from it [N, B*T, D], their Q'(s'_t, a_j) [N, B*T],
+            log pi'(a_t|s_t) [B*T] and Q'(s_t, a_t) [B*T].
+        """
+        n_samples, n_states = self.n_action_samples, observations.shape[0]
+        with th.no_grad():
+            mixture = self.actor_target(th.cat([observations, next_observations]))
+            current, following = mixture.split(n_states)
+            behaviour_log_probs_target = self.actor_target.log_prob(current, actions.unsqueeze(0)).squeeze(0)
+            sampled_actions, _ = self.actor_target.sample(following, n_samples)
+            repeated = next_observations.unsqueeze(0).expand(n_samples, *next_observations.shape).flatten(0, 1)
+            critic_observations = th.cat([observations, repeated])
+            critic_actions = th.cat([actions, sampled_actions.flatten(0, 1)]).clamp(-1.0, 1.0)
+            q_values = self.critic_target(critic_observations, critic_actions)[0].squeeze(-1)
+            q_at_actions, sampled_q = q_values[:n_states], q_values[n_states:].view(n_samples, n_states)
+        return following, sampled_actions, sampled_q, behaviour_log_probs_target, q_at_actions
+
+    def _critic_targets(
+        self, sequences: RetraceSequenceSamples, target_log_probs: th.Tensor, target_q: th.Tensor, sampled_q: th.Tensor
+    ) -> th.Tensor:
         """
         Retrace targets for every step of the windows.
 
-        :param target_q_next_samples: Q'(s'_t, a_j) for N target-policy samples at every next state, shape [N, B*T].
+        :param target_log_probs: log pi'(a_t|s_t), shape [B*T].
+        :param target_q: Q'(s_t, a_t), shape [B*T].
+        :param sampled_q: Q'(s'_t, a_j) for N target-policy samples at every next state, shape [N, B*T].
         :return: Shape [B, T].
         """
         batch, length = sequences.mask.shape
-        observations = sequences.observations.reshape(batch * length, -1)
-        actions = sequences.actions.reshape(batch * length, -1)
-        with th.no_grad():
-            target_mixture = self.actor_target(observations)
-            target_log_probs = self.actor_target.log_prob(target_mixture, actions.unsqueeze(0)).view(batch, length)
-            target_q = self.critic_target(observations, actions.clamp(-1.0, 1.0))[0].view(batch, length)
-            behaviour = sequences.behaviour_log_probs
-            # An unrecorded behaviour density (NaN) cuts the trace: c = 0.
-            log_ratios = th.where(th.isnan(behaviour), th.full_like(behaviour, -th.inf), target_log_probs - behaviour)
-            next_target_q = th.zeros_like(target_q)
-            next_target_q[:, :-1] = target_q[:, 1:]
-            next_log_ratios = th.full_like(log_ratios, -th.inf)
-            next_log_ratios[:, :-1] = log_ratios[:, 1:]
-            return retrace_targets(
-                sequences.rewards,
-                sequences.discounts,
-                sequences.terminations,
-                sequences.continues,
-                target_q_next_samples.mean(0).view(batch, length),
-                next_target_q,
-                next_log_ratios,
-                self.retrace_lambda,
-            )
+        behaviour = sequences.behaviour_log_probs
+        # An unrecorded behaviour density (NaN) cuts the trace: c = 0.
+        log_ratios = th.where(
+            th.isnan(behaviour), th.full_like(behaviour, -th.inf), target_log_probs.view(batch, length) - behaviour
+        )
+        next_target_q = th.zeros_like(behaviour)
+        next_target_q[:, :-1] = target_q.view(batch, length)[:, 1:]
+        next_log_ratios = th.full_like(log_ratios, -th.inf)
+        next_log_ratios[:, :-1] = log_ratios[:, 1:]
+        return retrace_targets(
+            sequences.rewards,
+            sequences.discounts,
+            sequences.terminations,
+            sequences.continues,
+            sampled_q.mean(0).view(batch, length),
+            next_target_q,
+            next_log_ratios,
+            self.retrace_lambda,
+        )
 
     def _gradient_step(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
         batch, length = sequences.mask.shape
@@ -380,11 +395,10 @@ class HMP(OffPolicyAlgorithm):
 
         # Policy evaluation (eq. 10): fit Q to Retrace targets. The N target-policy samples at the next states give
         # V(s') here and serve the E-step below (as in Acme, the policy is improved at the next states).
-        with th.no_grad():
-            target_next = self.actor_target(next_observations)
-            sampled_actions, _ = self.actor_target.sample(target_next, self.n_action_samples)  # [N, B*T, D]
-            sampled_q = self._target_q_values(next_observations, sampled_actions)  # [N, B*T]
-        targets = self._critic_targets(sequences, sampled_q).reshape(batch * length)
+        target_next, sampled_actions, sampled_q, target_log_probs, target_q = self._target_evaluations(
+            observations, actions, next_observations
+        )
+        targets = self._critic_targets(sequences, target_log_probs, target_q, sampled_q).reshape(batch * length)
         q_values = self.critic(observations, actions.clamp(-1.0, 1.0))[0].squeeze(-1)
         critic_loss = masked_mean((q_values - targets) ** 2, mask)
         self.critic.optimizer.zero_grad()

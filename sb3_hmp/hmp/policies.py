@@ -75,6 +75,17 @@ class MixtureDistribution:
     selector_log_probs: th.Tensor  # [B, M]
     group_params: list[DistributionParams]
 
+    def split(self, size: int) -> tuple["MixtureDistribution", "MixtureDistribution"]:
+        """:return: The mixtures of the first ``size`` states and of the others."""
+
+        def part(start: int, stop: int | None) -> "MixtureDistribution":
+            return MixtureDistribution(
+                self.selector_log_probs[start:stop],
+                [{name: value[:, start:stop] for name, value in params.items()} for params in self.group_params],
+            )
+
+        return part(0, size), part(size, None)
+
 
 @dataclass
 class DecoupledTerms:
@@ -293,7 +304,7 @@ class HMPPolicy(BasePolicy):
         selector: str = "conditional",
         selector_net_arch: list[int] | None = None,
         critic_net_arch: list[int] | None = None,
-        critic_activation_fn: type[nn.Module] = nn.ELU,
+        critic_activation_fn: type[nn.Module] = nn.ReLU,
         critic_learning_rate: float | None = None,
         ball_radius: float = DEFAULT_BALL_RADIUS,
         random_components_seed: int | None = None,
