@@ -81,15 +81,15 @@ def test_torques_follow_the_pd_law_and_never_exceed_the_limit():
     env.reset(seed=0)
     largest = 0.0
     for step in range(100):
-        action = np.where(np.arange(12) % 2 == step % 2, 1.0, -1.0).astype(np.float32)  # bang-bang
+        action = np.where(np.arange(12) % 2 == step % 2, 1.5, -1.5).astype(np.float32)  # bang-bang, clipped to 1
         _, _, terminated, _, _ = env.step(action)
         torques = env.data.actuator_force
         largest = max(largest, np.abs(torques).max())
         assert np.all(np.abs(torques) <= 30.0 + 1e-9)
         mujoco.mj_forward(env.model, env.data)  # actuator forces of the current state
-        expected = controller.torques(env.data.ctrl, env.data.qpos[JOINTS], env.data.qvel[6:18])
+        targets = controller.targets(action, DEFAULT_JOINT_ANGLES)
+        expected = controller.torques(targets, env.data.qpos[JOINTS], env.data.qvel[6:18])
         np.testing.assert_allclose(env.data.actuator_force, expected, rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(env.data.ctrl, DEFAULT_JOINT_ANGLES + 0.5 * action)
         if terminated:
             env.reset()
     assert largest == pytest.approx(30.0), "bang-bang targets must saturate the drives"

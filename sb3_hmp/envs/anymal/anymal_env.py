@@ -29,7 +29,8 @@ JOINT_VELOCITY_SCALE = 0.05
 
 OBSERVATION_SIZE = 3 + 3 + 3 + 12 + 12 + 12
 
-# The raw observation is [base velocity, base angular velocity, world z axis in the base frame, q, dq, last action];
+# The sensor observation is [base velocity, base angular velocity, world z axis in the base frame, q, dq] (all from
+# sensors) followed by the last action;
 # subtracting the offset and scaling turns it into the documented observation (gravity = -z axis).
 _OBSERVATION_OFFSET = np.concatenate([np.zeros(9), DEFAULT_JOINT_ANGLES, np.zeros(24)]).astype(np.float32)
 _OBSERVATION_SCALE = np.concatenate(
@@ -205,7 +206,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
         self._index_model(model)
-        self.controller.configure(model, self.actuator_ids)
+        self.controller.configure(model, self.actuator_ids, DEFAULT_JOINT_ANGLES)
         return model, mujoco.MjData(model)
 
     def _check_model(self, model: mujoco.MjModel) -> None:
@@ -248,6 +249,14 @@ class AnymalEnv(MujocoEnv, EzPickle):
             reftype=xbody,
             refname="base",
         )
+        for sensor_type in (mujoco.mjtSensor.mjSENS_JOINTPOS, mujoco.mjtSensor.mjSENS_JOINTVEL):
+            for joint in JOINT_NAMES:
+                spec.add_sensor(
+                    name=f"{_PREFIX}{joint}_{int(sensor_type)}",
+                    type=sensor_type,
+                    objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                    objname=joint,
+                )
         # A touch sensor per collision geom of the base and thighs, on a site of the geom's shape, slightly larger.
         touch_count = 0
         for body_name in _TERMINAL_BODIES:
@@ -282,13 +291,12 @@ class AnymalEnv(MujocoEnv, EzPickle):
         self.actuator_ids = np.array(actuator_ids)
         self._actuator_ids = _index_or_slice(self.actuator_ids)
         self._joint_qpos = _index_or_slice(model.jnt_qposadr[joint_ids])
-        self._joint_qvel = _index_or_slice(model.jnt_dofadr[joint_ids])
         root_joint = model.body_jntadr[model.body("base").id]
         self._base_height_qpos = int(model.jnt_qposadr[root_joint]) + 2
-        imu = int(model.sensor(_PREFIX + "linvel").adr[0])
-        self._imu = slice(imu, imu + 9)
-        self._forward_velocity = imu
-        self._upright = imu + 8
+        state = int(model.sensor(_PREFIX + "linvel").adr[0])
+        self._state_sensors = slice(state, state + 9 + 2 * len(JOINT_NAMES))
+        self._forward_velocity = state
+        self._upright = state + 8
         touch_ids = [
             sensor_id for sensor_id in range(model.nsensor) if model.sensor(sensor_id).name.startswith(_PREFIX + "touch")
         ]
@@ -301,15 +309,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         return DEFAULT_JOINT_ANGLES.copy()
 
     def _observation(self) -> np.ndarray:
-        observation = np.concatenate(
-            [
-                self.data.sensordata[self._imu],
-                self.data.qpos[self._joint_qpos],
-                self.data.qvel[self._joint_qvel],
-                self._last_action,
-            ],
-            dtype=np.float32,
-        )
+        observation = np.concatenate([self.data.sensordata[self._state_sensors], self._last_action], dtype=np.float32)
         observation -= _OBSERVATION_OFFSET
         observation *= _OBSERVATION_SCALE
         return observation
@@ -327,14 +327,17 @@ class AnymalEnv(MujocoEnv, EzPickle):
         :return: Observation, reward, terminated (fall), truncated (always False; the registered TimeLimit truncates),
             info with ``forward_velocity`` (m/s), ``torque_cost`` and ``base_height`` (m).
         """
-        action = np.clip(action, -1.0, 1.0)
+        action = np.asarray(action, dtype=np.float32).clip(-1.0, 1.0)
         model, data = self.model, self.data
-        data.ctrl[self._actuator_ids] = DEFAULT_JOINT_ANGLES + self.controller.action_scale * action
-        # mj_step2 then mj_step1 is mj_step with its halves swapped: the substeps are the same, but the
-        # position and velocity stages (and their sensors) are left computed for the state being observed.
-        for _ in range(self.frame_skip):
-            mujoco.mj_step2(model, data)
-            mujoco.mj_step1(model, data)
+        # The actuators hold the stance offset and the action scale (PDController.configure): ctrl is the action.
+        data.ctrl[self._actuator_ids] = action
+        # The same substeps as mj_step(nstep=frame_skip), with the first step's halves moved: its first half (mj_step1)
+        # ran at the end of the previous step, so the position and velocity stages (and the sensors read below) are
+        # computed for the state being observed rather than for the one a substep before.
+        mujoco.mj_step2(model, data)
+        if self.frame_skip > 1:
+            mujoco.mj_step(model, data, nstep=self.frame_skip - 1)
+        mujoco.mj_step1(model, data)
         self._last_action = action
         forward_velocity = float(data.sensordata[self._forward_velocity])
         torques = data.actuator_force
@@ -363,6 +366,6 @@ class AnymalEnv(MujocoEnv, EzPickle):
         noise = self.np_random.uniform(-self.reset_noise_scale, self.reset_noise_scale, size=len(JOINT_NAMES))
         qpos[self._joint_qpos] = DEFAULT_JOINT_ANGLES + noise
         self.set_state(qpos, np.zeros_like(self.init_qvel))
-        self.data.ctrl[self._actuator_ids] = DEFAULT_JOINT_ANGLES
+        self.data.ctrl[self._actuator_ids] = 0.0
         self._last_action = np.zeros(len(JOINT_NAMES), dtype=np.float32)
         return self._observation()

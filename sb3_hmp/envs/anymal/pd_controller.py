@@ -56,12 +56,17 @@ class PDController:
         """
         return np.clip(self.kp * (targets - positions) - self.kd * velocities, -self.torque_limit, self.torque_limit)
 
-    def configure(self, model: mujoco.MjModel, actuator_ids: np.ndarray) -> None:
+    def configure(self, model: mujoco.MjModel, actuator_ids: np.ndarray, default_positions: np.ndarray) -> None:
         """
-        Turn the given actuators into this PD law.
+        Turn the given actuators into this PD law, driven directly by the action: ``ctrl = action``.
+
+        MuJoCo's affine actuator ``gain * ctrl + bias0 + bias1 * q + bias2 * dq`` is the PD law with
+        ``gain = kp * action_scale``, ``bias0 = kp * q_default``, ``bias1 = -kp`` and ``bias2 = -kd``; its control
+        range [-1, 1] clips the action and its force range the torque.
 
         :param model: MuJoCo model; modified in place.
         :param actuator_ids: Indices of the joint actuators, which must act directly on one joint each.
+        :param default_positions: ``q_default`` of each actuator's joint, in rad.
         """
         for actuator_id in actuator_ids:
             # int() on both sides: MuJoCo 4 no longer equates its enums with numpy integers.
@@ -72,13 +77,14 @@ class PDController:
         model.actuator_gaintype[actuator_ids] = mujoco.mjtGain.mjGAIN_FIXED
         model.actuator_biastype[actuator_ids] = mujoco.mjtBias.mjBIAS_AFFINE
         model.actuator_gainprm[actuator_ids, :] = 0.0
-        model.actuator_gainprm[actuator_ids, 0] = self.kp
+        model.actuator_gainprm[actuator_ids, 0] = self.kp * self.action_scale
         model.actuator_biasprm[actuator_ids, :] = 0.0
+        model.actuator_biasprm[actuator_ids, 0] = self.kp * np.asarray(default_positions)
         model.actuator_biasprm[actuator_ids, 1] = -self.kp
         model.actuator_biasprm[actuator_ids, 2] = -self.kd
         model.actuator_gear[actuator_ids, :] = 0.0
         model.actuator_gear[actuator_ids, 0] = 1.0
         model.actuator_forcelimited[actuator_ids] = 1
         model.actuator_forcerange[actuator_ids] = (-self.torque_limit, self.torque_limit)
-        # Targets are joint angles: any finite range wide enough for the joints does; the joints' own limits apply.
-        model.actuator_ctrllimited[actuator_ids] = 0
+        model.actuator_ctrllimited[actuator_ids] = 1
+        model.actuator_ctrlrange[actuator_ids] = (-1.0, 1.0)

@@ -1,0 +1,148 @@
+"""
+Steps per second of sb3_hmp's environments beside the raw environments they wrap, measured side by side.
+
+Raw baselines: dm_control's own ``Environment.step`` (dict observations, actions already in the task's bounds), a
+plain ``mujoco.mj_step`` loop on the unmodified ANYmal MJCF (same PD gains, same joint targets), and Metaworld's
+bare ``SawyerXYZEnv``. Each pair replays the same action sequence from the same seed; rounds alternate raw and
+wrapped runs and the best round counts. Rates are CPU-time steps/s of this one process (about one core's worth).
+
+Usage: ``OMP_NUM_THREADS=1 python scripts/bench_envs.py [--steps 3000] [--rounds 3] [--families dmc anymal metaworld]``
+"""
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import sb3_hmp.envs  # noqa: E402, F401  (registers the ids)
+
+DMC_TASKS = [("cartpole", "swingup"), ("cheetah", "run"), ("walker", "walk"), ("quadruped", "run")]
+EPISODE = 500  # steps between resets in every runner, so that resets weigh the same on both sides
+
+
+def best_rate(run: Callable[[], None], n_steps: int, rounds: list[float]) -> None:
+    start = time.process_time()
+    run()
+    rounds.append(n_steps / (time.process_time() - start))
+
+
+def wrapped_runner(env: gym.Env, actions: np.ndarray) -> Callable[[], None]:
+    # Seeded once, outside the timed runs: a seeded reset rebuilds a dm_control task (~80 ms), the raw side never does.
+    env.reset(seed=0)
+
+    def run() -> None:
+        env.reset()
+        for step, action in enumerate(actions, start=1):
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated or step % EPISODE == 0:
+                env.reset()
+
+    return run
+
+
+def dmc_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None]]]:
+    from dm_control import suite
+
+    pairs = []
+    for domain, task in DMC_TASKS:
+        raw_env = suite.load(domain, task, task_kwargs={"random": 0})
+        spec = raw_env.action_spec()
+        actions = np.random.default_rng(0).uniform(-1, 1, size=(n_steps, *spec.shape)).astype(np.float32)
+        controls = spec.minimum + (actions.astype(np.float64) + 1.0) / 2.0 * (spec.maximum - spec.minimum)
+
+        def raw(raw_env=raw_env, controls=controls) -> None:
+            raw_env.reset()
+            for step, control in enumerate(controls, start=1):
+                if raw_env.step(control).last() or step % EPISODE == 0:
+                    raw_env.reset()
+
+        wrapped = wrapped_runner(gym.make(sb3_hmp.envs.dmc_env_id(domain, task)), actions)
+        pairs.append((f"dmc {domain}-{task}", raw, wrapped))
+    return pairs
+
+
+def anymal_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None]]]:
+    import mujoco
+
+    from sb3_hmp.envs.anymal import DEFAULT_JOINT_ANGLES, primitive_model_path
+
+    # Small random targets around the stance: the robot stays up, so both sides simulate the same contacts.
+    actions = np.random.default_rng(0).uniform(-0.3, 0.3, size=(n_steps, 12)).astype(np.float32)
+    model = mujoco.MjModel.from_xml_path(str(primitive_model_path()))
+    data = mujoco.MjData(model)
+    targets = DEFAULT_JOINT_ANGLES + 0.5 * actions.astype(np.float64)
+
+    def raw() -> None:
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+        for step, target in enumerate(targets, start=1):
+            data.ctrl[:] = target
+            mujoco.mj_step(model, data, nstep=4)
+            if step % EPISODE == 0:
+                mujoco.mj_resetDataKeyframe(model, data, 0)
+
+    wrapped = wrapped_runner(gym.make("sb3_hmp/anymal-walk-v0"), actions)
+    return [("anymal walk", raw, wrapped)]
+
+
+def metaworld_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None]]]:
+    import metaworld
+
+    benchmark = metaworld.MT1("reach-v3", seed=0)
+    raw_env = benchmark.train_classes["reach-v3"]()
+    raw_env.set_task(benchmark.train_tasks[0])
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(n_steps, 4)).astype(np.float32)
+
+    def raw() -> None:
+        raw_env.reset()
+        for step, action in enumerate(actions, start=1):
+            raw_env.step(action)
+            if step % EPISODE == 0:
+                raw_env.reset()
+
+    wrapped = wrapped_runner(gym.make("sb3_hmp/metaworld-reach-v3"), actions)
+    return [("metaworld reach-v3", raw, wrapped)]
+
+
+FAMILIES = {"dmc": dmc_pairs, "anymal": anymal_pairs, "metaworld": metaworld_pairs}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=3000, help="steps per measured run")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating raw/wrapped rounds; the best counts")
+    parser.add_argument("--families", nargs="+", choices=sorted(FAMILIES), default=list(FAMILIES))
+    args = parser.parse_args()
+    if args.steps < EPISODE or args.rounds < 1:
+        parser.error(f"--steps must be at least {EPISODE} and --rounds at least 1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+    print(f"CPU-time steps/s, best of {args.rounds} alternating rounds of {args.steps} steps; gym.make stack included")
+    print(f"| {'environment':<24} | {'raw steps/s':>11} | {'wrapper steps/s':>15} | {'overhead':>8} |")
+    print(f"|{'-' * 26}|{'-' * 13}:|{'-' * 17}:|{'-' * 9}:|")
+    for family in args.families:
+        for name, raw, wrapped in FAMILIES[family](args.steps):
+            raw_rates: list[float] = []
+            wrapped_rates: list[float] = []
+            raw()  # warm-up: first-call allocations and caches
+            wrapped()
+            for _ in range(args.rounds):
+                best_rate(raw, args.steps, raw_rates)
+                best_rate(wrapped, args.steps, wrapped_rates)
+            raw_rate, wrapped_rate = max(raw_rates), max(wrapped_rates)
+            overhead = raw_rate / wrapped_rate - 1.0
+            print(f"| {name:<24} | {raw_rate:>11,.0f} | {wrapped_rate:>15,.0f} | {overhead:>8.1%} |")
+    print("overhead = raw rate / wrapper rate - 1 (extra time per step); targets: <= 10 %, ANYmal >= 5,000 steps/s")
+
+
+if __name__ == "__main__":
+    main()
