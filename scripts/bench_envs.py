@@ -16,10 +16,10 @@ from collections.abc import Callable
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+import gymnasium as gym
+import numpy as np
 
-import sb3_hmp.envs  # noqa: E402, F401  (registers the ids)
+import sb3_hmp.envs
 
 DMC_TASKS = [("cartpole", "swingup"), ("cheetah", "run"), ("walker", "walk"), ("quadruped", "run")]
 EPISODE = 500  # steps between resets in every runner, so that resets weigh the same on both sides
