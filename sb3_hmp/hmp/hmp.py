@@ -6,6 +6,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -162,6 +163,10 @@ class HMP(OffPolicyAlgorithm):
         if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):
             raise ValueError(f"HMP: retrace_lambda must be in [0, 1], got {retrace_lambda!r}. Acme uses 0.95.")
 
+        if env is not None:
+            env = maybe_make_env(env, verbose)
+            # SB3's own checks are assertions; ours run first and say how to fix the env.
+            self._check_spaces(env.observation_space, env.action_space)
         super().__init__(
             policy,
             env,
@@ -186,7 +191,6 @@ class HMP(OffPolicyAlgorithm):
             supported_action_spaces=None,
             support_multi_env=True,
         )
-        self._check_spaces()
         self.sequence_length = sequence_length
         self.n_action_samples = n_action_samples
         self.squash_steps = squash_steps
@@ -205,25 +209,26 @@ class HMP(OffPolicyAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
-    def _check_spaces(self) -> None:
-        if not isinstance(self.action_space, spaces.Box):
+    @staticmethod
+    def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        if not isinstance(action_space, spaces.Box):
             raise ValueError(
-                f"HMP: the action space must be a gymnasium.spaces.Box, got {type(self.action_space).__name__}. "
+                f"HMP: the action space must be a gymnasium.spaces.Box, got {type(action_space).__name__}. "
                 "HMP acts in a continuous box; wrap discrete-action envs or use DQN/PPO."
             )
-        if not (np.all(np.isfinite(self.action_space.low)) and np.all(np.isfinite(self.action_space.high))):
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
             raise ValueError(
                 "HMP: the action space must be bounded (finite low and high), because components act in the normalized "
                 "box [-1, 1]. Rescale the env's actions, e.g. with gymnasium.wrappers.RescaleAction."
             )
-        if isinstance(self.observation_space, spaces.Dict):
+        if isinstance(observation_space, spaces.Dict):
             raise ValueError(
                 "HMP: Dict observations are not supported by MlpPolicy. Flatten them, e.g. with "
                 "gymnasium.wrappers.FlattenObservation."
             )
         if (
-            is_image_space(self.observation_space, check_channels=False, normalized_image=False)
-            and len(self.observation_space.shape or ()) == 3
+            is_image_space(observation_space, check_channels=False, normalized_image=False)
+            and len(observation_space.shape or ()) == 3
         ):
             raise ValueError(
                 "HMP: image observations are not supported by MlpPolicy. Use state observations, or flatten the image "
@@ -314,6 +319,9 @@ class HMP(OffPolicyAlgorithm):
         super().dump_logs()
 
     def train(self, gradient_steps: int, batch_size: int = 32) -> None:
+        if self.replay_buffer.n_stored() == 0:
+            # E.g. right after loading a model without its buffer: the first squashed transitions are still forming.
+            return
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         statistics: dict[str, list[th.Tensor]] = defaultdict(list)
