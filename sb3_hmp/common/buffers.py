@@ -137,15 +137,15 @@ class RetraceReplayBuffer(ReplayBuffer):
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
         # The one-step API of SB3, with the per-transition discount gamma^n that squashing needs.
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices], env),
-            self.actions[batch_inds, env_indices],
-            self._normalize_obs(self.next_observations[batch_inds, env_indices], env),
-            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        return ReplayBufferSamples(
+            observations=self.to_torch(self._normalize_obs(self.observations[batch_inds, env_indices], env)),  # type: ignore[arg-type]
+            actions=self.to_torch(self.actions[batch_inds, env_indices]),
+            next_observations=self.to_torch(self._normalize_obs(self.next_observations[batch_inds, env_indices], env)),  # type: ignore[arg-type]
+            dones=self.to_torch(dones.reshape(-1, 1)),
+            rewards=self.to_torch(self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)),
+            discounts=self.to_torch(self.discounts[batch_inds, env_indices].reshape(-1, 1)),
         )
-        discounts = self.discounts[batch_inds, env_indices].reshape(-1, 1)
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)), discounts=self.to_torch(discounts))
 
     def sample_sequences(
         self, batch_size: int, sequence_length: int, env: VecNormalize | None = None

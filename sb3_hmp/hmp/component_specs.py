@@ -121,6 +121,35 @@ def _validate_positive_number(value: Any, field: str) -> float:
     return float(value)
 
 
+def _validate_family_values(resolved: ComponentSpec, where: str) -> None:
+    if "init_std" in resolved:
+        resolved["init_std"] = _validate_positive_number(resolved["init_std"], f"{where}.init_std")
+    if "init_concentration" in resolved:
+        value = _validate_positive_number(resolved["init_concentration"], f"{where}.init_concentration")
+        if value <= MIN_CONCENTRATION:
+            _fail(f"{where}.init_concentration", f"must exceed {MIN_CONCENTRATION}, got {value}", "Pass e.g. 1.0 (uniform).")
+        resolved["init_concentration"] = value
+    if "n_bins" in resolved:
+        n_bins = resolved["n_bins"]
+        if isinstance(n_bins, bool) or not isinstance(n_bins, int) or n_bins < 2:
+            _fail(f"{where}.n_bins", f"must be an integer >= 2, got {n_bins!r}", "Use 2 for bang-bang control, or e.g. 5.")
+    if not isinstance(resolved["distractor"], bool):
+        _fail(f"{where}.distractor", f"must be True or False, got {resolved['distractor']!r}", "Pass a bool.")
+
+
+def _validated_kl_bounds(overrides: Any, family: str, where: str) -> dict[str, float]:
+    bounds = dict(DEFAULT_KL_BOUNDS[family])
+    if overrides is None:
+        return bounds
+    if not isinstance(overrides, dict):
+        _fail(f"{where}.kl_bounds", f"must be a dict, got {overrides!r}", f"Keys: {sorted(bounds)}.")
+    for name, value in overrides.items():
+        if name not in bounds:
+            _fail(f"{where}.kl_bounds.{name}", f"is not a parameter of a {family} component", f"Keys: {sorted(bounds)}.")
+        bounds[name] = _validate_positive_number(value, f"{where}.kl_bounds.{name}")
+    return bounds
+
+
 def validate_component_spec(spec: Any, index: int) -> ComponentSpec:
     """
     Check one spec and fill in its defaults.
@@ -154,28 +183,8 @@ def validate_component_spec(spec: Any, index: int) -> ComponentSpec:
     resolved["activation"] = str(resolved["activation"]).lower()
     if resolved["learning_rate"] is not None:
         resolved["learning_rate"] = _validate_positive_number(resolved["learning_rate"], f"{where}.learning_rate")
-    if "init_std" in resolved:
-        resolved["init_std"] = _validate_positive_number(resolved["init_std"], f"{where}.init_std")
-    if "init_concentration" in resolved:
-        value = _validate_positive_number(resolved["init_concentration"], f"{where}.init_concentration")
-        if value <= MIN_CONCENTRATION:
-            _fail(f"{where}.init_concentration", f"must exceed {MIN_CONCENTRATION}, got {value}", "Pass e.g. 1.0 (uniform).")
-        resolved["init_concentration"] = value
-    if "n_bins" in resolved:
-        n_bins = resolved["n_bins"]
-        if isinstance(n_bins, bool) or not isinstance(n_bins, int) or n_bins < 2:
-            _fail(f"{where}.n_bins", f"must be an integer >= 2, got {n_bins!r}", "Use 2 for bang-bang control, or e.g. 5.")
-    if not isinstance(resolved["distractor"], bool):
-        _fail(f"{where}.distractor", f"must be True or False, got {resolved['distractor']!r}", "Pass a bool.")
-    bounds = dict(DEFAULT_KL_BOUNDS[family])
-    if resolved["kl_bounds"] is not None:
-        if not isinstance(resolved["kl_bounds"], dict):
-            _fail(f"{where}.kl_bounds", f"must be a dict, got {resolved['kl_bounds']!r}", f"Keys: {sorted(bounds)}.")
-        for name, value in resolved["kl_bounds"].items():
-            if name not in bounds:
-                _fail(f"{where}.kl_bounds.{name}", f"is not a parameter of a {family} component", f"Keys: {sorted(bounds)}.")
-            bounds[name] = _validate_positive_number(value, f"{where}.kl_bounds.{name}")
-    resolved["kl_bounds"] = bounds
+    _validate_family_values(resolved, where)
+    resolved["kl_bounds"] = _validated_kl_bounds(resolved["kl_bounds"], family, where)
     return resolved
 
 

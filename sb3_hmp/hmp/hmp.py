@@ -141,23 +141,18 @@ class HMP(OffPolicyAlgorithm):
                 "HMP: action_noise is not supported: the mixture policy explores by sampling, and added noise would make "
                 "the stored behaviour density wrong. Remove action_noise (or use a wider init_std component)."
             )
-        for name, value in (("sequence_length", sequence_length), ("n_action_samples", n_action_samples)):
-            _check_positive(name, value, integer=True)
-        for name, value in (("squash_steps", squash_steps), ("target_update_interval", target_update_interval)):
-            _check_positive(name, value, integer=True)
-        for name, value in (
-            ("epsilon", epsilon),
-            ("epsilon_selector", epsilon_selector),
-            ("epsilon_penalty", epsilon_penalty),
+        for name in ("sequence_length", "n_action_samples", "squash_steps", "target_update_interval"):
+            _check_positive(name, locals()[name], integer=True)
+        for name in (
+            "epsilon",
+            "epsilon_selector",
+            "epsilon_penalty",
+            "initial_temperature",
+            "initial_selector_multiplier",
+            "dual_learning_rate",
+            "max_grad_norm",
         ):
-            _check_positive(name, value)
-        for name, value in (
-            ("initial_temperature", initial_temperature),
-            ("initial_selector_multiplier", initial_selector_multiplier),
-            ("dual_learning_rate", dual_learning_rate),
-            ("max_grad_norm", max_grad_norm),
-        ):
-            _check_positive(name, value)
+            _check_positive(name, locals()[name])
         if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"HMP: batch_size must be a positive integer, got {batch_size!r}.")
         if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):

@@ -33,6 +33,8 @@ class ComponentGroupNetwork(nn.Module):
     :param family: The family they share.
     """
 
+    members: nn.ModuleList
+
     def __init__(self, input_dim: int, specs: list[ComponentSpec], family: ComponentFamily) -> None:
         super().__init__()
         self.activation = ACTIVATIONS[specs[0]["activation"]]()
@@ -113,6 +115,10 @@ class MixtureActor(nn.Module):
     :param selector_net_arch: Hidden layers of the conditional selector.
     :param ball_radius: Radius delta of the pseudo-densities (eq. 9).
     """
+
+    optimizer: th.optim.Optimizer
+    trainable_components: th.Tensor
+    group_networks: nn.ModuleList
 
     def __init__(
         self,
@@ -377,7 +383,8 @@ class HMPPolicy(BasePolicy):
         param_groups: list[dict[str, Any]] = []
         offset = 0
         for network, size in zip(self.actor.group_networks, self.actor.group_sizes, strict=True):
-            for row, member in enumerate(network.members):  # type: ignore[attr-defined]
+            assert isinstance(network, ComponentGroupNetwork)
+            for row, member in enumerate(network.members):
                 spec = self.actor.component_specs[offset + row]
                 if spec["distractor"]:
                     continue
