@@ -19,7 +19,8 @@ def test_presets_match_the_paper():
 
 
 def test_specs_fill_defaults_and_keep_overrides():
-    (spec,) = resolve_components([{"type": "N", "init_std": 3.0, "net_arch": [20], "activation": "Tanh", "learning_rate": 2e-5}])
+    user_spec = {"type": "N", "init_std": 3.0, "net_arch": [20], "activation": "Tanh", "learning_rate": 2e-5}
+    (spec,) = resolve_components([user_spec])
     assert spec == {
         "type": "gaussian",
         "init_std": 3.0,
@@ -32,7 +33,8 @@ def test_specs_fill_defaults_and_keep_overrides():
 
 
 def test_random_components_are_reproducible_from_the_seed():
-    first, again, other = resolve_components("random:10", 3), resolve_components("random:10", 3), resolve_components("random:10", 4)
+    first, again = resolve_components("random:10", 3), resolve_components("random:10", 3)
+    other = resolve_components("random:10", 4)
     assert first == again
     assert first != other
     assert len(first) == 10

@@ -114,7 +114,8 @@ def test_distractors_are_frozen_and_unconstrained():
     frozen = actor.group_networks[1]
     assert not any(p.requires_grad for p in frozen.parameters())
     assert [name for name, *_ in actor.constraints()] == ["0_gaussian/mean", "0_gaussian/std"]
-    policy = HMPPolicy(OBS_SPACE, spaces.Box(-1, 1, (2,)), lambda _: 1e-3, components=[{"type": "gaussian"}, {"type": "C", "distractor": True}])
+    components = [{"type": "gaussian"}, {"type": "C", "distractor": True}]
+    policy = HMPPolicy(OBS_SPACE, spaces.Box(-1, 1, (2,)), lambda _: 1e-3, components=components)
     optimized = {id(p) for group in policy.actor.optimizer.param_groups for p in group["params"]}
     assert not any(id(p) in optimized for p in policy.actor.group_networks[1].parameters())
 
