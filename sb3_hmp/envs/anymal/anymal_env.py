@@ -309,14 +309,13 @@ class AnymalEnv(MujocoEnv, EzPickle):
         return DEFAULT_JOINT_ANGLES.copy()
 
     def _observation(self) -> np.ndarray:
-        observation = np.concatenate([self.data.sensordata[self._state_sensors], self._last_action], dtype=np.float32)
+        observation = np.concatenate((self.data.sensordata[self._state_sensors], self._last_action), dtype=np.float32)
         observation -= _OBSERVATION_OFFSET
         observation *= _OBSERVATION_SCALE
         return observation
 
-    def _has_fallen(self) -> bool:
-        sensors = self.data.sensordata
-        return bool(sensors[self._upright] < self.min_upright or sensors[self._touch].any())
+    def _has_fallen(self, sensors: np.ndarray) -> bool:
+        return bool(sensors[self._upright] < self.min_upright) or bool(np.count_nonzero(sensors[self._touch]))
 
     # MujocoEnv annotates float64 observations and rewards; ours are float32 arrays and Python floats.
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
@@ -339,11 +338,12 @@ class AnymalEnv(MujocoEnv, EzPickle):
             mujoco.mj_step(model, data, nstep=self.frame_skip - 1)
         mujoco.mj_step1(model, data)
         self._last_action = action
-        forward_velocity = float(data.sensordata[self._forward_velocity])
+        sensors = data.sensordata
+        forward_velocity = float(sensors[self._forward_velocity])
         torques = data.actuator_force
         torque_cost = self.torque_cost_weight * float(torques @ torques)
         reward = self.forward_reward_weight * min(forward_velocity, self.max_forward_velocity) - torque_cost
-        terminated = self._has_fallen()
+        terminated = self._has_fallen(sensors)
         if terminated:
             reward += self.termination_reward
         if self.render_mode == "human":
