@@ -10,6 +10,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_hmp.common.numerical_guards import check_finite_transition
+
 
 class RetraceSequenceSamples(NamedTuple):
     """A batch of B windows of T consecutive stored transitions from one env each; ``mask`` marks real steps."""
@@ -91,6 +93,7 @@ class RetraceReplayBuffer(ReplayBuffer):
         obs, next_obs = np.asarray(obs), np.asarray(next_obs)
         action = np.asarray(action).reshape((self.n_envs, self.action_dim))
         reward, done = np.asarray(reward).reshape(self.n_envs), np.asarray(done).reshape(self.n_envs)
+        check_finite_transition(obs, next_obs, action, reward)
         for env in range(self.n_envs):
             timeout = bool(infos[env].get("TimeLimit.truncated", False))
             step = self._squashing[env]

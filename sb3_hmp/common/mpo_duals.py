@@ -35,6 +35,12 @@ class MPODuals(nn.Module):
         """:return: lambda_p of every constraint, shape [P]."""
         return dual_value(self.log_multipliers)
 
+    def gradient(self) -> th.Tensor:
+        """:return: The gradients of all log-parameters, flattened (zeros where none was computed)."""
+        return th.cat(
+            [th.zeros_like(param).reshape(-1) if param.grad is None else param.grad.reshape(-1) for param in self.parameters()]
+        )
+
     def project_(self) -> None:
         """Clip the log-parameters from below after each step (Acme's projection), so no dual vanishes."""
         with th.no_grad():

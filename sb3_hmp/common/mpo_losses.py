@@ -104,12 +104,15 @@ def decoupled_mixture_log_probs(
     :param component_index: c_p, shape [P].
     :return: Shape [P, N, B].
     """
-    n_groups = decoupled_component_log_probs.shape[0]
-    per_group = component_log_probs.unsqueeze(0).repeat(n_groups, 1, 1, 1)  # [P, M, N, B]
-    rows = th.arange(n_groups, device=component_index.device)
-    per_group[rows, component_index] = decoupled_component_log_probs
-    log_weights = selector_log_probs.transpose(0, 1).unsqueeze(1)  # [M, 1, B]
-    return th.logsumexp(log_weights.unsqueeze(0) + per_group, dim=1)
+    log_weights = selector_log_probs.detach().transpose(0, 1).unsqueeze(1)  # [M, 1, B]
+    weighted = log_weights + component_log_probs.detach()  # [M, N, B], all at target values
+    n_components = weighted.shape[0]
+    # log sum_{j != i} pi^H_j pi^L_j for every i, from target values only, so it stays out of the autograd graph.
+    others = ~th.eye(n_components, dtype=th.bool, device=weighted.device)
+    masked = th.where(others[:, :, None, None], weighted.unsqueeze(0), th.full_like(weighted, -th.inf).unsqueeze(0))
+    rest = th.logsumexp(masked, dim=1)  # [M, N, B]; -inf when M == 1
+    own = log_weights[component_index] + decoupled_component_log_probs  # [P, N, B]
+    return th.logaddexp(rest[component_index], own)
 
 
 def kl_trust_region_losses(mean_kl: th.Tensor, multipliers: th.Tensor, epsilons: th.Tensor) -> tuple[th.Tensor, th.Tensor]:

@@ -27,6 +27,7 @@ from sb3_hmp.common.mpo_losses import (
     temperature_dual_loss,
     weighted_log_likelihood_loss,
 )
+from sb3_hmp.common.numerical_guards import check_duals, check_finite_tensor
 from sb3_hmp.common.retrace import retrace_targets
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
 from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy
@@ -404,12 +405,15 @@ class HMP(OffPolicyAlgorithm):
         targets = self._critic_targets(sequences, target_log_probs, target_q, sampled_q).reshape(batch * length)
         q_values = self.critic(observations, actions.clamp(-1.0, 1.0))[0].squeeze(-1)
         critic_loss = masked_mean((q_values - targets) ** 2, mask)
+        check_finite_tensor("critic loss", critic_loss, self._n_updates, {"Q(s, a)": q_values, "Retrace targets": targets})
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
-        th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        critic_grad_norm = th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        check_finite_tensor("critic gradient norm", critic_grad_norm, self._n_updates)
         self.critic.optimizer.step()
 
         # E-step (eqs. 2-5): sample weights and the temperature dual.
+        check_duals(self.duals, self.constraint_names, self._n_updates)
         temperature = self.duals.temperature()
         weights = nonparametric_policy_weights(sampled_q, temperature)
         temperature_loss = temperature_dual_loss(sampled_q, temperature, self.epsilon, mask)
@@ -442,11 +446,17 @@ class HMP(OffPolicyAlgorithm):
         multipliers = self.duals.multipliers()
         kl_loss, multiplier_loss = kl_trust_region_losses(mean_kl, multipliers, self.constraint_epsilons)
         policy_loss = log_likelihood_losses.sum() + kl_loss
+        policy_inputs = {"log-likelihood": log_likelihood_losses, "KL": mean_kl, "E-step weights": weights}
+        check_finite_tensor("policy loss", policy_loss, self._n_updates, policy_inputs)
+        check_finite_tensor("temperature loss", temperature_loss, self._n_updates, {"Q(s', a_j)": sampled_q})
+        check_finite_tensor("multiplier loss", multiplier_loss, self._n_updates, {"KL": mean_kl})
 
         self.actor.optimizer.zero_grad()
         self.dual_optimizer.zero_grad()
         (policy_loss + temperature_loss.sum() + multiplier_loss).backward()
-        th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        actor_grad_norm = th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        check_finite_tensor("policy gradient norm", actor_grad_norm, self._n_updates)
+        check_finite_tensor("dual gradient", self.duals.gradient(), self._n_updates)
         self.actor.optimizer.step()
         self.dual_optimizer.step()
         self.duals.project_()

@@ -263,12 +263,17 @@ class MixtureActor(nn.Module):
         for family, size, online_params, target_params in zip(
             self.families, self.group_sizes, online.group_params, target.group_params, strict=True
         ):
-            rows = self.trainable_components[offset : offset + size]
-            for parameter_name in family.parameter_names:
-                decoupled = with_online_parameter(target_params, online_params, parameter_name)
-                log_probs.append(family.log_prob(decoupled, actions)[rows])
-                kls.append(family.kl_divergence(target_params, decoupled)[rows])
-                indices.append(th.arange(offset, offset + size, device=rows.device)[rows])
+            rows = self.trainable_components[offset : offset + size].repeat(len(family.parameter_names))
+            # All decoupled variants of the group stacked along the component axis: one log-prob and one KL call.
+            variants = [with_online_parameter(target_params, online_params, name) for name in family.parameter_names]
+            stacked = {key: th.cat([variant[key] for variant in variants]) for key in target_params}
+            stacked_target = {
+                key: value.repeat(len(variants), *([1] * (value.dim() - 1))) for key, value in target_params.items()
+            }
+            log_probs.append(family.log_prob(stacked, actions)[rows])
+            kls.append(family.kl_divergence(stacked_target, stacked)[rows])
+            component_indices = th.arange(offset, offset + size, device=rows.device).repeat(len(variants))
+            indices.append(component_indices[rows])
             offset += size
         return DecoupledTerms(th.cat(log_probs), th.cat(kls), th.cat(indices))
 
