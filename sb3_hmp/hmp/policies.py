@@ -7,7 +7,7 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
-from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.preprocessing import get_action_dim, preprocess_obs
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
@@ -201,7 +201,8 @@ class MixtureActor(nn.Module):
         return table
 
     def forward(self, obs: PyTorchObs) -> MixtureDistribution:
-        features = self.features_extractor(obs)
+        # SB3's preprocessing: casts to float32 (envs such as Metaworld return float64) and normalizes images.
+        features = self.features_extractor(preprocess_obs(obs, self.features_extractor._observation_space))
         if self.selector == "conditional":
             selector_logits = self.selector_net(features)
         else:

@@ -10,18 +10,14 @@ from sb3_hmp import HMP
 
 torch.set_num_threads(1)
 
-# Metaworld and Gymnasium MuJoCo observe float64; HMP's actor is called on the raw observation tensor
-# (hmp.py _sample_action -> policies.py act_with_log_prob) without SB3's preprocess_obs cast to float32.
-FLOAT64_OBSERVATIONS = pytest.mark.xfail(strict=True, raises=RuntimeError, reason="HMP does not cast float64 observations")
-
 
 @pytest.mark.parametrize(
     "env_id",
     [
         "sb3_hmp/dmc-cartpole-swingup-v0",
         "sb3_hmp/anymal-walk-v0",
-        pytest.param("sb3_hmp/metaworld-reach-v3", marks=FLOAT64_OBSERVATIONS),
-        pytest.param("HalfCheetah-v5", marks=FLOAT64_OBSERVATIONS),
+        "sb3_hmp/metaworld-reach-v3",  # float64 observations
+        "HalfCheetah-v5",  # float64 observations
     ],
 )
 def test_hmp_trains_for_2000_steps(env_id):
