@@ -29,7 +29,8 @@ def test_hmp_trains_for_2000_steps(env_id):
         batch_size=16,
         train_freq=8,
         gradient_steps=1,
-        policy_kwargs=dict(components="NC2"),
+        n_action_samples=8,
+        policy_kwargs=dict(components="NC2", critic_net_arch=[64, 64]),
         seed=0,
     )
     model.learn(total_timesteps=2000)

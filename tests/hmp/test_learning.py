@@ -15,6 +15,7 @@ def train_and_evaluate(components: str, steps: int) -> float:
     model = HMP("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(components=components, critic_net_arch=[64, 64]), **PENDULUM)
     model.learn(steps)
     mean_return, _ = evaluate_policy(model, make_vec_env("Pendulum-v1", seed=123), n_eval_episodes=10, deterministic=True)
+    print(f"HMP {components}, {steps} steps: mean deterministic evaluation return {mean_return:.1f}")
     return mean_return
 
 
