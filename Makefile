@@ -63,3 +63,56 @@ soak:
 clean:
 	rm -rf .pytest_cache .mypy_cache .ruff_cache build dist *.egg-info
 	find . -name __pycache__ -prune -exec rm -rf {} +
+
+# >>> zoo benchmarks
+# rl-zoo benchmark grids (docs/zoo.md). Overrides: TASKS (Gymnasium ids), SEEDS, STEPS (env steps per run; empty: each
+# config's n_timesteps, the paper's budget), JOBS (runs at once, one core each). Results: logs/<target>/<algo>/<env>_<id>/.
+DMC_TASKS = sb3_hmp/dmc-cartpole-swingup-v0 sb3_hmp/dmc-cheetah-run-v0 sb3_hmp/dmc-finger-spin-v0 \
+	sb3_hmp/dmc-quadruped-run-v0 sb3_hmp/dmc-humanoid-run-v0 sb3_hmp/dmc-reacher-hard-v0 sb3_hmp/dmc-walker-walk-v0
+ANYMAL_TASKS = sb3_hmp/anymal-walk-v0 sb3_hmp/anymal-run-v0
+METAWORLD_TASKS = sb3_hmp/metaworld-reach-v3 sb3_hmp/metaworld-push-v3 sb3_hmp/metaworld-pick-place-v3 \
+	sb3_hmp/metaworld-door-open-v3 sb3_hmp/metaworld-drawer-open-v3 sb3_hmp/metaworld-button-press-topdown-v3 \
+	sb3_hmp/metaworld-window-open-v3
+# The figure targets default to one quick task; the paper's panels: TASKS="$(DMC_TASKS) $(ANYMAL_TASKS)".
+FIGURE_TASKS = sb3_hmp/dmc-cartpole-swingup-v0
+EVAL_FREQ ?= 10000
+EVAL_EPISODES ?= 10
+BENCHMARK = $(PYTHON) scripts/run_benchmark.py --seeds $(SEEDS) --jobs $(JOBS) --eval-freq $(EVAL_FREQ) \
+	--eval-episodes $(EVAL_EPISODES) $(if $(STEPS),--steps $(STEPS))
+BASELINE_ALGOS = hmp_nkcd hmp_rhpo hmp_mpo sac ddpg
+
+benchmark-dmc:
+	$(BENCHMARK) --algos $(BASELINE_ALGOS) --tasks $(or $(TASKS),$(DMC_TASKS)) -f logs/benchmark-dmc
+
+benchmark-anymal:
+	$(BENCHMARK) --algos $(BASELINE_ALGOS) --tasks $(or $(TASKS),$(ANYMAL_TASKS)) -f logs/benchmark-anymal
+
+benchmark-metaworld:
+	$(BENCHMARK) --algos $(BASELINE_ALGOS) --tasks $(or $(TASKS),$(METAWORLD_TASKS)) -f logs/benchmark-metaworld
+
+# Figure 3: N(sigma 0.3) + C2 and N(sigma 0.3) + C9 against their single components.
+benchmark-fig3:
+	$(BENCHMARK) --algos hmp_nc2 hmp_nc9 hmp_n0.3 hmp_c2 hmp_c9 --tasks $(or $(TASKS),$(FIGURE_TASKS)) -f logs/fig3
+
+# Figure 4: NKCD against N, K, C and D alone, and against RHPO and DDPG.
+benchmark-fig4:
+	$(BENCHMARK) --algos hmp_nkcd hmp_n hmp_k hmp_c hmp_d hmp_rhpo ddpg --tasks $(or $(TASKS),$(FIGURE_TASKS)) -f logs/fig4
+
+# Figure 5: random:10 HMPs, one random instance per seed (the paper: 10, SEEDS="0 1 2 3 4 5 6 7 8 9"), beside RHPO.
+benchmark-fig5:
+	$(BENCHMARK) --algos hmp_random10 hmp_rhpo --tasks $(or $(TASKS),$(FIGURE_TASKS)) -f logs/fig5
+
+# Figure 7: sigma_ini, architecture, activation and learning-rate variations, single and as diverse mixtures; the
+# standard value of every row is hmp_mpo and the homogeneous mixture is hmp_rhpo.
+FIG7_ALGOS = hmp_mpo hmp_rhpo hmp_std0.3 hmp_std3.0 hmp_std_mix hmp_arch20 hmp_arch200x200 hmp_arch_mix \
+	hmp_leaky_relu hmp_tanh hmp_act_mix hmp_lr2e-5 hmp_lr2e-3 hmp_lr_mix
+benchmark-fig7:
+	$(BENCHMARK) --algos $(FIG7_ALGOS) --tasks $(or $(TASKS),$(FIGURE_TASKS)) -f logs/fig7
+
+# Plots and tables of every benchmark folder present (or PLOT_FOLDERS="logs/fig3 ..."), into <folder>/plots/.
+PLOT_FOLDERS ?= $(wildcard logs/benchmark-dmc logs/benchmark-anymal logs/benchmark-metaworld logs/fig3 logs/fig4 \
+	logs/fig5 logs/fig7)
+plots:
+	@test -n "$(strip $(PLOT_FOLDERS))" || { echo "make plots: no benchmark logs yet; run a benchmark-* target first."; exit 1; }
+	for folder in $(PLOT_FOLDERS); do $(PYTHON) scripts/plot_results.py -f $$folder -o $$folder/plots || exit 1; done
+# <<< zoo benchmarks

@@ -1,0 +1,89 @@
+"""One episode of a trained HMP agent, recording the component its selector picks at every step (Figure 2's data)."""
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+
+from sb3_hmp.hmp import HMP
+
+
+@dataclass
+class ComponentRollout:
+    """
+    :param observations: States the policy saw, [T, obs_dim].
+    :param actions: Actions sent to the env, [T, action_dim].
+    :param selected: The selector's most likely component at each step, [T] (index into ``component_names``).
+    :param selector_probabilities: pi^H(i|s) at each step, [T, M].
+    :param rewards: Rewards, [T].
+    :param component_names: Names in the selector's order, e.g. ``["0_gaussian", "1_categorical"]``.
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    selected: np.ndarray
+    selector_probabilities: np.ndarray
+    rewards: np.ndarray
+    component_names: list[str]
+
+
+def roll_out_components(
+    model_path: Path,
+    env_id: str,
+    max_steps: int = 1000,
+    seed: int = 0,
+    gym_packages: tuple[str, ...] = ("sb3_hmp.envs",),
+    vecnormalize_path: Path | None = None,
+) -> ComponentRollout:
+    """
+    Run the deterministic policy (the selector's most likely component, its mode) for one episode.
+
+    :param model_path: A saved HMP model.
+    :param env_id: Its Gymnasium id.
+    :param max_steps: Steps at most.
+    :param seed: Seed of the episode.
+    :param gym_packages: Modules that register ``env_id``.
+    :param vecnormalize_path: The run's ``vecnormalize.pkl`` if it normalized observations.
+    :return: The recorded episode.
+    """
+    for package in gym_packages:
+        importlib.import_module(package)
+    model = HMP.load(model_path, device="cpu")
+    env: VecEnv = DummyVecEnv([lambda: gym.make(env_id)])
+    if vecnormalize_path is not None and vecnormalize_path.is_file():
+        normalized = VecNormalize.load(str(vecnormalize_path), env)
+        normalized.training = False
+        normalized.norm_reward = False
+        env = normalized
+    env.seed(seed)
+    observation = env.reset()
+    assert isinstance(observation, np.ndarray), "HMP's MlpPolicy takes Box observations"
+
+    records: dict[str, list[np.ndarray]] = {"observations": [], "actions": [], "probabilities": [], "rewards": []}
+    for _ in range(max_steps):
+        with th.no_grad():
+            observation_tensor, _ = model.policy.obs_to_tensor(observation)
+            probabilities = model.actor(observation_tensor).selector_log_probs.exp()[0].cpu().numpy()
+        action, _ = model.predict(observation, deterministic=True)
+        records["observations"].append(np.asarray(observation[0], dtype=float))
+        records["probabilities"].append(probabilities)
+        observation, reward, done, _ = env.step(action)
+        assert isinstance(observation, np.ndarray)
+        records["actions"].append(np.asarray(action[0], dtype=float))
+        records["rewards"].append(np.asarray(reward[0], dtype=float))
+        if done[0]:
+            break
+    env.close()
+    probabilities_array = np.stack(records["probabilities"])
+    return ComponentRollout(
+        observations=np.stack(records["observations"]),
+        actions=np.stack(records["actions"]),
+        selected=probabilities_array.argmax(axis=1),
+        selector_probabilities=probabilities_array,
+        rewards=np.array(records["rewards"]),
+        component_names=model.actor.component_names(),
+    )

@@ -1,0 +1,120 @@
+"""
+One rl-zoo training run as a command, and grids of them: what the benchmark targets and the Ray sweep launch.
+
+Each run is ``python -m sb3_hmp.train`` with the algorithm's file in ``zoo_configs/``, so its results land in rl-zoo's
+layout, ``<log_folder>/<algo>/<env>_<id>/``. rl-zoo picks ``<id>`` as one more than the highest existing one, so two runs
+of one algorithm and task that start together would share a folder: launchers start such runs one after the other,
+each once the previous one has created its folder (``launch_run``), and let them train in parallel.
+"""
+
+import itertools
+import os
+import re
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sb3_hmp.zoo.variants import variant_of
+
+CONFIG_FOLDER = Path("zoo_configs")
+
+
+def config_file_for(algo: str, config_folder: Path = CONFIG_FOLDER) -> Path:
+    """:return: ``zoo_configs/hmp.yml`` for ``hmp`` and its variants, else ``zoo_configs/<algo>.yml``."""
+    base = "hmp" if algo == "hmp" or variant_of(algo) is not None else algo
+    return config_folder / f"{base}.yml"
+
+
+@dataclass(frozen=True)
+class TrainRun:
+    """
+    One training run of rl-zoo.
+
+    :param algo: Algorithm name, e.g. ``hmp``, ``hmp_nc2`` or ``sac``.
+    :param env_id: Gymnasium id, e.g. ``sb3_hmp/dmc-cartpole-swingup-v0``.
+    :param seed: Seed of the run.
+    :param log_folder: rl-zoo's ``-f``.
+    :param n_timesteps: Env steps (None: the config's ``n_timesteps``).
+    :param eval_freq: Env steps between evaluations.
+    :param eval_episodes: Episodes per evaluation.
+    :param extra_args: More rl-zoo arguments, e.g. ``("-params", "learning_starts:100")``.
+    """
+
+    algo: str
+    env_id: str
+    seed: int
+    log_folder: Path
+    n_timesteps: int | None = None
+    eval_freq: int = 10_000
+    eval_episodes: int = 10
+    extra_args: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def name(self) -> str:
+        """:return: A short label, e.g. ``hmp_nc2 sb3_hmp/dmc-cartpole-swingup-v0 seed 0``."""
+        return f"{self.algo} {self.env_id} seed {self.seed}"
+
+    def command(self, python: str = sys.executable) -> list[str]:
+        """:return: The ``sb3_hmp.train`` command line of this run."""
+        command = [python, "-m", "sb3_hmp.train", "--algo", self.algo, "--env", self.env_id]
+        command += ["-conf", str(config_file_for(self.algo)), "--gym-packages", "sb3_hmp.envs", "-f", str(self.log_folder)]
+        command += ["--seed", str(self.seed), "--eval-freq", str(self.eval_freq), "--eval-episodes", str(self.eval_episodes)]
+        if self.n_timesteps is not None:
+            command += ["-n", str(self.n_timesteps)]
+        return [*command, *self.extra_args]
+
+
+def make_grid(
+    algos: list[str],
+    env_ids: list[str],
+    seeds: list[int],
+    log_folder: Path,
+    n_timesteps: int | None = None,
+    eval_freq: int = 10_000,
+    eval_episodes: int = 10,
+    extra_args: tuple[str, ...] = (),
+) -> list[TrainRun]:
+    """
+    All algorithm x task x seed runs, after checking that every config file exists (arguments as in ``TrainRun``).
+
+    :return: The runs, task-major so that one task's comparison finishes first.
+    """
+    if not algos or not env_ids or not seeds:
+        raise ValueError("a grid needs at least one algorithm, one task and one seed (check ALGOS/TASKS/SEEDS).")
+    for algo in algos:
+        if not config_file_for(algo).is_file():
+            raise ValueError(f"algorithm {algo!r}: no config file {config_file_for(algo)}. Add one or drop the algorithm.")
+    if eval_freq < 1 or eval_episodes < 1 or (n_timesteps is not None and n_timesteps < 1):
+        raise ValueError("steps, eval frequency and eval episodes must be positive integers.")
+    return [
+        TrainRun(algo, env_id, seed, log_folder, n_timesteps, eval_freq, eval_episodes, tuple(extra_args))
+        for env_id, algo, seed in itertools.product(env_ids, algos, seeds)
+    ]
+
+
+def launch_run(
+    run: TrainRun, log_file: Path, cwd: Path | None = None, poll_s: float = 0.2
+) -> tuple[subprocess.Popen, Path | None]:
+    """
+    Start a run and wait until rl-zoo has created its run folder (it then prints ``Log path: <folder>``).
+
+    :param run: The run.
+    :param log_file: Where its output goes.
+    :param cwd: Its working directory (the repository root, where ``zoo_configs/`` is).
+    :param poll_s: Seconds between looks at the output.
+    :return: The running process, and its run folder (None if it exited first, e.g. on a config error).
+    """
+    log_file.parent.mkdir(parents=True, exist_ok=True)
+    # Unbuffered, so that the folder line reaches the file at once; one thread per run (small networks on a CPU).
+    environment = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    with log_file.open("w") as output:
+        process = subprocess.Popen(run.command(), cwd=cwd, env=environment, stdout=output, stderr=subprocess.STDOUT)
+    while True:
+        found = re.search(r"^Log path: (.+)$", log_file.read_text(), flags=re.MULTILINE)
+        if found:
+            return process, (cwd or Path.cwd()) / found.group(1).strip()
+        if process.poll() is not None:
+            return process, None
+        time.sleep(poll_s)

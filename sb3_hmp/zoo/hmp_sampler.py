@@ -1,0 +1,81 @@
+"""Optuna search space of HMP for rl-zoo3's ``-optimize``, and the converter that turns a stored trial into hyperparameters."""
+
+from collections.abc import Callable
+from typing import Any
+
+import optuna
+
+CRITIC_NET_ARCHS: dict[str, list[int]] = {"small": [64, 64], "medium": [256, 256], "big": [400, 300]}
+# Component presets searched by the plain ``hmp`` algorithm; a variant keeps its own components fixed.
+SEARCHED_COMPONENTS = ["MPO", "RHPO", "NC2", "NC9", "NKCD"]
+
+Sampler = Callable[[optuna.Trial, int, int, dict], dict[str, Any]]
+Converter = Callable[[dict[str, Any]], dict[str, Any]]
+
+
+def convert_hmp_params(sampled_params: dict[str, Any], components: Any = None) -> dict[str, Any]:
+    """
+    Turn Optuna parameters into HMP hyperparameters (also used by rl-zoo3 to load a trial with ``--trial-id``).
+
+    :param sampled_params: The trial's parameters.
+    :param components: Components to use when the trial did not search them (a variant's).
+    :return: Keyword arguments of ``HMP``.
+    """
+    hyperparams = dict(sampled_params)
+    hyperparams["gamma"] = 1.0 - hyperparams.pop("one_minus_gamma")
+    hyperparams["batch_size"] = 2 ** hyperparams.pop("batch_size_pow")
+    policy_kwargs: dict[str, Any] = {"critic_net_arch": CRITIC_NET_ARCHS[hyperparams.pop("critic_net_arch")]}
+    searched = hyperparams.pop("components", None)
+    if searched is not None or components is not None:
+        policy_kwargs["components"] = searched if searched is not None else components
+    hyperparams["policy_kwargs"] = policy_kwargs
+    return hyperparams
+
+
+def sample_hmp_params(
+    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict, components: Any = None
+) -> dict[str, Any]:
+    """
+    Sample HMP hyperparameters: the learning rate, batch size, Retrace window and lambda, E-step samples and KL bound,
+    target period, discount, squashing, critic size and (unless fixed) the component preset.
+
+    :param trial: The Optuna trial.
+    :param n_actions: Action dimension (unused: HMP needs no action noise).
+    :param n_envs: Number of envs (unused).
+    :param additional_args: rl-zoo3's extra arguments (unused: HMP takes no HER buffer).
+    :param components: Fixed components (a variant's); None searches ``SEARCHED_COMPONENTS``.
+    :return: Keyword arguments of ``HMP``.
+    """
+    params: dict[str, Any] = {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 2e-3, log=True),
+        "batch_size_pow": trial.suggest_int("batch_size_pow", 4, 7),
+        "sequence_length": trial.suggest_categorical("sequence_length", [5, 10, 20]),
+        "n_action_samples": trial.suggest_categorical("n_action_samples", [10, 20, 40]),
+        "target_update_interval": trial.suggest_categorical("target_update_interval", [25, 50, 100, 200]),
+        "retrace_lambda": trial.suggest_categorical("retrace_lambda", [0.8, 0.9, 0.95, 1.0]),
+        "epsilon": trial.suggest_float("epsilon", 0.01, 0.3, log=True),
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.03, log=True),
+        "squash_steps": trial.suggest_categorical("squash_steps", [1, 2]),
+        "critic_net_arch": trial.suggest_categorical("critic_net_arch", list(CRITIC_NET_ARCHS)),
+    }
+    if components is None:
+        params["components"] = trial.suggest_categorical("components", SEARCHED_COMPONENTS)
+    return convert_hmp_params(params, components)
+
+
+def make_variant_sampler(components: Any) -> Sampler:
+    """:return: ``sample_hmp_params`` with the components of a variant held fixed."""
+
+    def sample_variant_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+        return sample_hmp_params(trial, n_actions, n_envs, additional_args, components=components)
+
+    return sample_variant_params
+
+
+def make_variant_converter(components: Any) -> Converter:
+    """:return: ``convert_hmp_params`` with the components of a variant held fixed."""
+
+    def convert_variant_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+        return convert_hmp_params(sampled_params, components=components)
+
+    return convert_variant_params

@@ -1,0 +1,118 @@
+"""Reading finished rl-zoo runs (``evaluations.npz``, ``args.yml``, the final model) into records and one summary table."""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+
+@dataclass
+class RunRecord:
+    """
+    The evaluations of one rl-zoo run folder.
+
+    :param algo: Algorithm name (the folder above the run).
+    :param env_id: Gymnasium id (from ``args.yml``).
+    :param seed: Seed (from ``args.yml``).
+    :param path: The run folder.
+    :param timesteps: Env steps of each evaluation.
+    :param mean_returns: Mean evaluation return at each of them.
+    :param wall_time_s: Training time (final model's time stamp minus that of ``args.yml``), or NaN while running.
+    """
+
+    algo: str
+    env_id: str
+    seed: int
+    path: Path
+    timesteps: np.ndarray
+    mean_returns: np.ndarray
+    wall_time_s: float
+
+    @property
+    def model_path(self) -> Path:
+        """:return: The final model, ``<run>/<env name>.zip`` (the folder may carry a ``-uuid`` suffix)."""
+        return self.path / f"{self.env_id.replace('/', '-')}.zip"
+
+
+def _read_args(run_folder: Path) -> dict:
+    args_files = sorted(run_folder.glob("*/args.yml"))
+    if not args_files:
+        return {}
+    with args_files[0].open() as file:
+        # rl-zoo writes an OrderedDict (a Python tag), and reads it back the same way in enjoy.
+        loaded = yaml.load(file, Loader=yaml.UnsafeLoader)
+    return dict(loaded)
+
+
+def _wall_time(run_folder: Path, env_id: str) -> float:
+    # rl-zoo writes args.yml before training and the final model after it.
+    args_files = sorted(run_folder.glob("*/args.yml"))
+    model = run_folder / f"{env_id.replace('/', '-')}.zip"
+    if not args_files or not model.is_file():
+        return float("nan")
+    return model.stat().st_mtime - args_files[0].stat().st_mtime
+
+
+def read_run(run_folder: Path) -> RunRecord | None:
+    """:return: The record of one run folder, or None if it holds no evaluations yet."""
+    evaluations = run_folder / "evaluations.npz"
+    if not evaluations.is_file():
+        return None
+    with np.load(evaluations) as data:
+        timesteps, results = data["timesteps"], data["results"]
+    if len(timesteps) == 0:
+        return None
+    args = _read_args(run_folder)
+    env_id = str(args.get("env", run_folder.name.rsplit("_", 1)[0]))
+    seed = int(args.get("seed", -1))
+    mean_returns = results.mean(axis=1)
+    return RunRecord(run_folder.parent.name, env_id, seed, run_folder, timesteps, mean_returns, _wall_time(run_folder, env_id))
+
+
+def find_runs(log_folders: list[Path]) -> list[RunRecord]:
+    """
+    Every run with evaluations under rl-zoo log folders (``<folder>/<algo>/<env>_<id>/``).
+
+    :param log_folders: The ``-f`` folders.
+    :return: Records sorted by algorithm, task and seed.
+    """
+    records = []
+    for folder in log_folders:
+        for evaluations in sorted(Path(folder).glob("*/*/evaluations.npz")):
+            record = read_run(evaluations.parent)
+            if record is not None:
+                records.append(record)
+    return sorted(records, key=lambda record: (record.algo, record.env_id, record.seed, str(record.path)))
+
+
+def summary_table(records: list[RunRecord]) -> pd.DataFrame:
+    """:return: One row per run: algorithm, task, seed, last evaluation (steps, mean return), best return, wall time."""
+    rows = [
+        {
+            "algo": record.algo,
+            "env": record.env_id,
+            "seed": record.seed,
+            "timesteps": int(record.timesteps[-1]),
+            "final_return": float(record.mean_returns[-1]),
+            "best_return": float(record.mean_returns.max()),
+            "wall_time_s": record.wall_time_s,
+            "path": str(record.path),
+        }
+        for record in records
+    ]
+    columns = ["algo", "env", "seed", "timesteps", "final_return", "best_return", "wall_time_s", "path"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def markdown_table(frame: pd.DataFrame, float_format: str = "{:.1f}") -> str:
+    """:return: ``frame`` as a GitHub markdown table (pandas' own needs the optional ``tabulate``)."""
+
+    def cell(value: object) -> str:
+        return float_format.format(value) if isinstance(value, float) else str(value)
+
+    lines = ["| " + " | ".join(str(column) for column in frame.columns) + " |"]
+    lines.append("|" + "---|" * len(frame.columns))
+    lines += ["| " + " | ".join(cell(value) for value in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,89 @@
+"""
+Run an algorithm x task x seed grid of rl-zoo trainings on this machine (the Makefile's benchmark targets), then write
+the summary table of every run in the log folder.
+
+Usage: python scripts/run_benchmark.py --algos hmp_nc2 hmp_n0.3 --tasks sb3_hmp/dmc-cartpole-swingup-v0 --seeds 0 1 2 \
+    [--steps 100000] [--jobs 1] [-f logs/fig3]
+"""
+
+import argparse
+import sys
+import threading
+import time
+from collections import defaultdict
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+
+from sb3_hmp.zoo.experiments import TrainRun, launch_run, make_grid
+from sb3_hmp.zoo.results import find_runs, markdown_table, summary_table
+
+
+def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algos", nargs="+", required=True, help="rl-zoo algorithms, e.g. hmp_nkcd sac ddpg")
+    parser.add_argument("--tasks", nargs="+", required=True, help="Gymnasium ids")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=None, help="env steps per run (default: the config's n_timesteps)")
+    parser.add_argument("--jobs", type=int, default=1, help="runs at the same time (one CPU core each)")
+    parser.add_argument("--eval-freq", type=int, default=10_000)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("-f", "--log-folder", type=Path, default=Path("logs"))
+    parser.add_argument("extra", nargs=argparse.REMAINDER, help="after --: more sb3_hmp.train arguments")
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs must be a positive integer, got {args.jobs}.")
+    args.extra = [item for item in args.extra if item != "--"]
+    return args
+
+
+def run_one(run: TrainRun, log_file: Path, start_lock: threading.Lock) -> tuple[TrainRun, int, float]:
+    """
+    :param start_lock: Held while the run picks its folder: runs of one algorithm and task must not pick together.
+    :return: The run, its exit status and its wall time; its output goes to ``log_file``.
+    """
+    start = time.time()
+    with start_lock:
+        process, _ = launch_run(run, log_file)
+    return run, process.wait(), time.time() - start
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_arguments(argv)
+    try:
+        eval_freq = args.eval_freq if args.steps is None else min(args.eval_freq, max(args.steps // 2, 1))
+        runs = make_grid(
+            args.algos,
+            args.tasks,
+            args.seeds,
+            args.log_folder,
+            args.steps,
+            eval_freq,
+            args.eval_episodes,
+            tuple(args.extra),
+        )
+    except ValueError as error:
+        sys.exit(f"run_benchmark: error: {error}")
+    print(f"{len(runs)} runs, {args.jobs} at a time, logs under {args.log_folder}/")
+    failures = []
+    start_locks: defaultdict[tuple[str, str], threading.Lock] = defaultdict(threading.Lock)
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = []
+        for index, run in enumerate(runs):
+            log_file = args.log_folder / "stdout" / f"{index:03d}_{run.algo}_{run.env_id.replace('/', '-')}_{run.seed}.log"
+            futures.append(pool.submit(run_one, run, log_file, start_locks[(run.algo, run.env_id)]))
+        for done, future in enumerate(as_completed(futures), start=1):
+            run, status, seconds = future.result()
+            print(f"[{done}/{len(runs)}] {run.name}: {'ok' if status == 0 else f'FAILED ({status})'} in {seconds:.0f} s")
+            if status != 0:
+                failures.append(run.name)
+    table = summary_table(find_runs([args.log_folder]))
+    table.to_csv(args.log_folder / "results.csv", index=False)
+    (args.log_folder / "results.md").write_text(markdown_table(table.drop(columns="path")))
+    print(table.drop(columns="path").to_string(index=False))
+    if failures:
+        print(f"{len(failures)} runs failed (see {args.log_folder}/stdout/): {failures}")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

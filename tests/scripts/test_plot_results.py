@@ -1,0 +1,59 @@
+"""scripts/plot_results.py on the logs of the shared tiny runs (HMP and SAC on Pendulum, 2 seeds each)."""
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from tests.zoo_runs import TASK, load_script, run_python, variants_file, zoo_logs  # noqa: F401
+
+
+def _assert_non_trivial_png(path, min_width=400):
+    image = matplotlib.image.imread(path)
+    assert image.shape[1] >= min_width and image.shape[0] >= 200
+    # A drawn figure has ink on a white background: its pixels vary.
+    assert float(np.var(image[..., :3])) > 1e-3
+
+
+@pytest.fixture(scope="module")
+def plots(zoo_logs, variants_file, tmp_path_factory):  # noqa: F811
+    output = tmp_path_factory.mktemp("plots")
+    result = run_python(
+        [
+            *("scripts/plot_results.py", "-f", str(zoo_logs), "-o", str(output), "--episode-steps", "200"),
+            *("--bootstrap-reps", "200", "--max-component-plots", "1"),
+        ],
+        variants_file,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    return output
+
+
+def test_every_plot_is_written_and_drawn(plots):
+    stem = f"hmp_tiny_{TASK}"
+    expected = ["learning_curves.png", "aggregate_iqm.png", f"components_{stem}.png", f"tsne_{stem}.png"]
+    assert sorted(path.name for path in plots.glob("*.png")) == sorted(expected)
+    for name in expected:
+        _assert_non_trivial_png(plots / name)
+
+
+def test_results_table_lists_both_algorithms_and_the_aggregate(plots):
+    text = (plots / "results.md").read_text()
+    final_rows = [line for line in text.splitlines() if line.startswith(f"| {TASK} |")]
+    assert [row.split(" | ")[1] for row in final_rows] == ["hmp_tiny", "sac"]
+    assert all(" | 2 | 300 | " in row for row in final_rows)
+    assert "## Aggregate IQM of normalized final scores" in text
+    assert "Pendulum-v1: (-1600.0, 0.0)" in text
+    iqm_rows = [line for line in text.splitlines() if line.startswith("| hmp_tiny |") or line.startswith("| sac |")]
+    for row in iqm_rows:
+        iqm, low, high = (float(cell) for cell in row.strip("| ").split(" | ")[1:])
+        assert 0.0 <= low <= iqm <= high <= 1.0
+
+
+def test_an_empty_or_missing_folder_is_an_error(tmp_path, capsys):
+    plot_results = load_script("plot_results")
+    with pytest.raises(SystemExit) as stopped:
+        plot_results.main(["-f", str(tmp_path)])
+    assert "no runs with evaluations.npz" in str(stopped.value.code)
+    with pytest.raises(SystemExit):
+        plot_results.main(["-f", str(tmp_path / "missing")])
+    assert "no such folder" in capsys.readouterr().err

@@ -1,0 +1,61 @@
+"""scripts/run_benchmark.py and the Makefile's benchmark targets (the shared tiny runs use the script itself)."""
+
+import subprocess
+
+import pytest
+
+from tests.zoo_runs import REPO, TASK, load_script, zoo_environment, zoo_logs  # noqa: F401
+
+
+def test_the_grid_is_summarized_in_one_table(zoo_logs):  # noqa: F811
+    lines = (zoo_logs / "results.md").read_text().splitlines()
+    assert lines[0].startswith("| algo | env | seed | timesteps | final_return |")
+    assert sorted(line.split(" | ")[0].strip("| ") for line in lines[2:]) == ["hmp_tiny", "hmp_tiny", "sac", "sac"]
+    assert len(list((zoo_logs / "stdout").glob("*.log"))) == 4
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--algos", "sac", "--tasks", TASK, "--jobs", "0"], "--jobs must be a positive integer"),
+        (["--algos", "hmp", "--tasks", TASK, "--seeds"], "expected at least one argument"),
+        (["--algos", "crossq", "--tasks", TASK], "no config file zoo_configs/crossq.yml"),
+    ],
+)
+def test_bad_arguments_are_refused(arguments, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as stopped:
+        load_script("run_benchmark").main([*arguments, "-f", str(tmp_path)])
+    assert message in str(stopped.value.code) + capsys.readouterr().err
+    assert not (tmp_path / "results.md").exists()
+
+
+def test_make_prints_the_figure_targets_with_overrides():
+    result = subprocess.run(
+        ["make", "-n", "benchmark-fig4", "TASKS=Pendulum-v1", "SEEDS=4 5", "STEPS=300", "JOBS=2"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr
+    command = result.stdout.strip().splitlines()[-1]
+    for part in ("--seeds 4 5", "--jobs 2", "--steps 300", "--tasks Pendulum-v1", "-f logs/fig4"):
+        assert part in command
+    assert "--algos hmp_nkcd hmp_n hmp_k hmp_c hmp_d hmp_rhpo ddpg" in command
+
+
+@pytest.mark.slow
+def test_make_benchmark_fig3_then_plots_end_to_end(tmp_path):
+    # Runs in the repository: make's targets write under logs/fig3 (about 10 minutes on 2 cores).
+    environment = {key: value for key, value in zoo_environment(tmp_path).items() if key != "SB3_HMP_VARIANTS"}
+    benchmark = subprocess.run(
+        ["make", "benchmark-fig3", "STEPS=2000", "SEEDS=0"], cwd=REPO, env=environment, capture_output=True, text=True
+    )
+    assert benchmark.returncode == 0, benchmark.stdout + benchmark.stderr
+    for algo in ("hmp_nc2", "hmp_nc9", "hmp_n0.3", "hmp_c2", "hmp_c9"):
+        assert (REPO / "logs/fig3" / algo).is_dir()
+    plots = subprocess.run(
+        ["make", "plots", "PLOT_FOLDERS=logs/fig3"], cwd=REPO, env=environment, capture_output=True, text=True
+    )
+    assert plots.returncode == 0, plots.stdout + plots.stderr
+    assert (REPO / "logs/fig3/plots/learning_curves.png").is_file()
+    assert (REPO / "logs/fig3/plots/results.md").is_file()

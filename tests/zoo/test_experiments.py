@@ -1,0 +1,46 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+from sb3_hmp.zoo.experiments import TrainRun, config_file_for, launch_run, make_grid
+
+
+def test_each_algorithm_uses_its_config_file():
+    assert config_file_for("hmp") == Path("zoo_configs/hmp.yml")
+    assert config_file_for("hmp_std0.3") == Path("zoo_configs/hmp.yml")
+    assert config_file_for("ddpg") == Path("zoo_configs/ddpg.yml")
+
+
+def test_grid_is_task_major_and_commands_are_rl_zoo_runs():
+    runs = make_grid(["hmp_nc2", "sac"], ["Pendulum-v1", "Hopper-v5"], [0, 1], Path("logs/x"), 500, 100, 2, ("-P",))
+    assert [(run.env_id, run.algo, run.seed) for run in runs[:3]] == [
+        ("Pendulum-v1", "hmp_nc2", 0),
+        ("Pendulum-v1", "hmp_nc2", 1),
+        ("Pendulum-v1", "sac", 0),
+    ]
+    assert len(runs) == 8
+    command = runs[0].command("python")
+    assert command[:3] == ["python", "-m", "sb3_hmp.train"]
+    for option, value in (("--algo", "hmp_nc2"), ("-conf", "zoo_configs/hmp.yml"), ("-f", "logs/x"), ("-n", "500")):
+        assert command[command.index(option) + 1] == value
+    assert command[-1] == "-P"
+    assert "-n" not in TrainRun("sac", "Pendulum-v1", 0, Path("logs")).command()
+
+
+@pytest.mark.parametrize(
+    ("algos", "tasks", "seeds", "message"),
+    [([], ["Pendulum-v1"], [0], "at least one"), (["tqc"], ["Pendulum-v1"], [0], "no config file zoo_configs/tqc.yml")],
+)
+def test_bad_grids_are_refused(algos, tasks, seeds, message):
+    with pytest.raises(ValueError, match=message):
+        make_grid(algos, tasks, seeds, Path("logs"))
+
+
+def test_launch_returns_no_folder_when_the_run_fails_early(tmp_path):
+    run = TrainRun("hmp_missing_variant", "Pendulum-v1", 0, tmp_path)
+    process, folder = launch_run(run, tmp_path / "out.log", cwd=Path.cwd())
+    assert process.wait() != 0
+    assert folder is None
+    assert "no variant 'missing_variant'" in (tmp_path / "out.log").read_text()
+    assert sys.executable in run.command()
