@@ -6,44 +6,49 @@ from typing import Any
 import optuna
 
 CRITIC_NET_ARCHS: dict[str, list[int]] = {"small": [64, 64], "medium": [256, 256], "big": [400, 300]}
-# Component presets searched by the plain ``hmp`` algorithm; a variant keeps its own components fixed.
+# Component presets searched by the plain ``hmp`` algorithm; a variant keeps its own policy settings fixed.
 SEARCHED_COMPONENTS = ["MPO", "RHPO", "NC2", "NC9", "NKCD"]
 
 Sampler = Callable[[optuna.Trial, int, int, dict], dict[str, Any]]
 Converter = Callable[[dict[str, Any]], dict[str, Any]]
 
 
-def convert_hmp_params(sampled_params: dict[str, Any], components: Any = None) -> dict[str, Any]:
+def convert_hmp_params(sampled_params: dict[str, Any], fixed_policy_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """
     Turn Optuna parameters into HMP hyperparameters (also used by rl-zoo3 to load a trial with ``--trial-id``).
 
     :param sampled_params: The trial's parameters.
-    :param components: Components to use when the trial did not search them (a variant's).
+    :param fixed_policy_kwargs: Policy settings the trial did not search (a variant's ``policy_kwargs``).
     :return: Keyword arguments of ``HMP``.
     """
     hyperparams = dict(sampled_params)
     hyperparams["gamma"] = 1.0 - hyperparams.pop("one_minus_gamma")
     hyperparams["batch_size"] = 2 ** hyperparams.pop("batch_size_pow")
-    policy_kwargs: dict[str, Any] = {"critic_net_arch": CRITIC_NET_ARCHS[hyperparams.pop("critic_net_arch")]}
-    searched = hyperparams.pop("components", None)
-    if searched is not None or components is not None:
-        policy_kwargs["components"] = searched if searched is not None else components
+    policy_kwargs: dict[str, Any] = dict(fixed_policy_kwargs or {})
+    policy_kwargs["critic_net_arch"] = CRITIC_NET_ARCHS[hyperparams.pop("critic_net_arch")]
+    if "components" in hyperparams:
+        policy_kwargs["components"] = hyperparams.pop("components")
     hyperparams["policy_kwargs"] = policy_kwargs
     return hyperparams
 
 
 def sample_hmp_params(
-    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict, components: Any = None
+    trial: optuna.Trial,
+    n_actions: int,
+    n_envs: int,
+    additional_args: dict,
+    fixed_policy_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """
     Sample HMP hyperparameters: the learning rate, batch size, Retrace window and lambda, E-step samples and KL bound,
-    target period, discount, squashing, critic size and (unless fixed) the component preset.
+    target period, discount, squashing, critic size and (unless a variant fixes them) the component preset.
 
     :param trial: The Optuna trial.
     :param n_actions: Action dimension (unused: HMP needs no action noise).
     :param n_envs: Number of envs (unused).
     :param additional_args: rl-zoo3's extra arguments (unused: HMP takes no HER buffer).
-    :param components: Fixed components (a variant's); None searches ``SEARCHED_COMPONENTS``.
+    :param fixed_policy_kwargs: A variant's ``policy_kwargs``, kept as they are; without ``components`` in them,
+        ``SEARCHED_COMPONENTS`` are searched.
     :return: Keyword arguments of ``HMP``.
     """
     params: dict[str, Any] = {
@@ -58,24 +63,24 @@ def sample_hmp_params(
         "squash_steps": trial.suggest_categorical("squash_steps", [1, 2]),
         "critic_net_arch": trial.suggest_categorical("critic_net_arch", list(CRITIC_NET_ARCHS)),
     }
-    if components is None:
+    if "components" not in (fixed_policy_kwargs or {}):
         params["components"] = trial.suggest_categorical("components", SEARCHED_COMPONENTS)
-    return convert_hmp_params(params, components)
+    return convert_hmp_params(params, fixed_policy_kwargs)
 
 
-def make_variant_sampler(components: Any) -> Sampler:
-    """:return: ``sample_hmp_params`` with the components of a variant held fixed."""
+def make_variant_sampler(fixed_policy_kwargs: dict[str, Any]) -> Sampler:
+    """:return: ``sample_hmp_params`` with the ``policy_kwargs`` of a variant held fixed."""
 
     def sample_variant_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-        return sample_hmp_params(trial, n_actions, n_envs, additional_args, components=components)
+        return sample_hmp_params(trial, n_actions, n_envs, additional_args, fixed_policy_kwargs)
 
     return sample_variant_params
 
 
-def make_variant_converter(components: Any) -> Converter:
-    """:return: ``convert_hmp_params`` with the components of a variant held fixed."""
+def make_variant_converter(fixed_policy_kwargs: dict[str, Any]) -> Converter:
+    """:return: ``convert_hmp_params`` with the ``policy_kwargs`` of a variant held fixed."""
 
     def convert_variant_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
-        return convert_hmp_params(sampled_params, components=components)
+        return convert_hmp_params(sampled_params, fixed_policy_kwargs)
 
     return convert_variant_params

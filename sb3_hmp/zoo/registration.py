@@ -32,11 +32,11 @@ def register_zoo_algorithms(variants: dict[str, dict[str, Any]] | None = None) -
     HYPERPARAMS_CONVERTER["hmp"] = convert_hmp_params
     for variant, overrides in (variants or {}).items():
         name = f"{VARIANT_PREFIX}{variant}"
-        components = evaluate_kwargs(overrides.get("policy_kwargs", {}), f"variant {variant}").get("components")
+        policy_kwargs = evaluate_kwargs(overrides.get("policy_kwargs", {}), f"variant {variant}")
         rl_zoo3.ALGOS[name] = HMP
         # rl-zoo3 types its tables by their first entries; any sampler/converter of the same call shape belongs there.
-        HYPERPARAMS_SAMPLER[name] = make_variant_sampler(components)  # type: ignore[assignment]
-        HYPERPARAMS_CONVERTER[name] = make_variant_converter(components)  # type: ignore[assignment]
+        HYPERPARAMS_SAMPLER[name] = make_variant_sampler(policy_kwargs)  # type: ignore[assignment]
+        HYPERPARAMS_CONVERTER[name] = make_variant_converter(policy_kwargs)  # type: ignore[assignment]
         names.append(name)
     for name, algorithm in _hoof_algorithms().items():
         rl_zoo3.ALGOS[name] = algorithm

@@ -29,7 +29,8 @@ def test_the_converter_rebuilds_a_stored_trial():
     assert convert_hmp_params({**PARAMS, "components": "MPO"}) == sample_hmp_params(
         optuna.trial.FixedTrial({**PARAMS, "components": "MPO"}), 1, 1, {}
     )
-    assert make_variant_converter("NKCD")(dict(PARAMS))["policy_kwargs"]["components"] == "NKCD"
+    variant = {"components": "NKCD", "selector": "unconditional"}
+    assert make_variant_converter(variant)(dict(PARAMS))["policy_kwargs"] == {**variant, "critic_net_arch": [64, 64]}
 
 
 def test_a_study_searches_components_unless_a_variant_fixes_them():
@@ -41,6 +42,7 @@ def test_a_study_searches_components_unless_a_variant_fixes_them():
         study.tell(trial, 0.0)
     assert seen <= set(SEARCHED_COMPONENTS) and len(seen) > 1
     trial = study.ask()
-    fixed = sample_hmp_params(trial, 1, 1, {}, components=[{"type": "gaussian"}])
+    fixed = sample_hmp_params(trial, 1, 1, {}, {"components": [{"type": "gaussian"}], "selector_net_arch": [8]})
     assert fixed["policy_kwargs"]["components"] == [{"type": "gaussian"}]
+    assert fixed["policy_kwargs"]["selector_net_arch"] == [8]
     assert "components" not in trial.params
