@@ -1,5 +1,8 @@
 """HMP: Hyperparameter Mixture Policies trained with MPO and a Retrace critic, as an SB3 off-policy algorithm."""
 
+import io
+import os
+import pathlib
 from collections import defaultdict
 from typing import Any, ClassVar, TypeVar
 
@@ -17,6 +20,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from sb3_hmp.common.buffers import RetraceReplayBuffer, RetraceSequenceSamples
 from sb3_hmp.common.mixture import mixture_log_prob
+from sb3_hmp.common.model_files import check_model_file
 from sb3_hmp.common.mpo_duals import MPODuals
 from sb3_hmp.common.mpo_losses import (
     action_penalty_cost,
@@ -29,6 +33,7 @@ from sb3_hmp.common.mpo_losses import (
 )
 from sb3_hmp.common.numerical_guards import check_duals, check_finite_tensor
 from sb3_hmp.common.retrace import retrace_targets
+from sb3_hmp.hmp.argument_checks import check_sb3_arguments
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
 from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy
 
@@ -159,6 +164,21 @@ class HMP(OffPolicyAlgorithm):
         if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):
             raise ValueError(f"HMP: retrace_lambda must be in [0, 1], got {retrace_lambda!r}. Acme uses 0.95.")
 
+        check_sb3_arguments(
+            policy,
+            self.policy_aliases,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_penalty,
+            device,
+            policy_kwargs,
+            replay_buffer_class,
+            replay_buffer_kwargs,
+        )
         if env is not None:
             env = maybe_make_env(env, verbose)
             # SB3's own checks are assertions; ours run first and say how to fix the env.
@@ -507,6 +527,22 @@ class HMP(OffPolicyAlgorithm):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfHMP],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfHMP:
+        if isinstance(path, str | os.PathLike):
+            # SB3 reads the file first and fails deep inside for a damaged file or another algorithm's model.
+            path = check_model_file(path, cls.__name__, ("duals.pth", "dual_optimizer.pth"))
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         return [

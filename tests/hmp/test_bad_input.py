@@ -1,0 +1,148 @@
+"""Bad input to the HMP constructor, the components spec and HMP.load: one case per row of docs/reliability.md."""
+
+import zipfile
+
+import numpy as np
+import pytest
+from stable_baselines3 import SAC
+
+from sb3_hmp import HMP
+from sb3_hmp.common.checkpoints import save_checkpoint
+from sb3_hmp.common.model_files import ModelFileError
+
+TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arch=[8], critic_net_arch=[16]))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(policy="CnnPolicy"), r"policy is unknown: 'CnnPolicy'. Use one of \['MlpPolicy'\]"),
+        (dict(policy=None), "policy must be a policy name or an HMPPolicy subclass"),
+        (dict(learning_rate=-1.0), "learning_rate must be a positive number or a schedule"),
+        (dict(buffer_size=0), "buffer_size must be a positive integer"),
+        (dict(learning_starts=-5), "learning_starts must be an integer >= 0"),
+        (dict(batch_size=2.5), "batch_size must be a positive integer"),
+        (dict(gamma=1.5), r"gamma must be in \(0, 1\]"),
+        (dict(train_freq=(4, "minute")), "train_freq must be a positive integer or"),
+        (dict(gradient_steps=-2), "gradient_steps must be an integer >= -1"),
+        (dict(n_action_samples=0), "n_action_samples must be a positive integer"),
+        (dict(initial_temperature=float("nan")), "initial_temperature must be a positive number"),
+        (dict(target_update_interval=0), "target_update_interval must be a positive integer"),
+        (dict(action_penalty="yes"), "action_penalty must be True or False"),
+        (dict(device="tpu"), "device is not a torch device: 'tpu'"),
+        (dict(replay_buffer_kwargs=dict(bogus=1)), r"replay_buffer_kwargs has unknown keys \['bogus'\]. Accepted keys"),
+        (dict(policy_kwargs=dict(bogus=1)), r"policy_kwargs has unknown keys \['bogus'\]. Accepted keys"),
+        (dict(policy_kwargs=dict(selector_net_arch=[0])), r"policy_kwargs\['selector_net_arch'\] must be a list of positive"),
+        (dict(policy_kwargs=dict(critic_net_arch="big")), r"policy_kwargs\['critic_net_arch'\] must be a list of positive"),
+    ],
+    ids=lambda value: None,
+)
+def test_bad_constructor_argument_names_the_field(kwargs, match):
+    arguments = {"policy": "MlpPolicy", "env": "Pendulum-v1", "buffer_size": 100, **kwargs}
+    with pytest.raises(ValueError, match=f"^HMP: {match}"):
+        HMP(**arguments)
+
+
+@pytest.mark.parametrize(
+    "components, match",
+    [
+        ([{"type": "gaussian", "colour": 1}], r"\[0\] has keys \['colour'\] that a gaussian component does not take"),
+        ([{"init_std": 1.0}], r"\[0\].type is missing"),
+        (5, "must be a preset name or a list of dicts, got int"),
+        ("random:x", "'random:K' needs a positive integer K"),
+        ([{"type": "gaussian", "distractor": True}], "list holds only distractors"),
+        ([{"type": "categorical", "n_bins": 2.5}], r"\[0\].n_bins must be an integer >= 2"),
+        ([{"type": "discrete_gaussian", "n_bins": 1}], r"\[0\].n_bins must be an integer >= 2"),
+        ([{"type": "gaussian", "init_std": -1.0}], r"\[0\].init_std must be a positive finite number"),
+        ([{"type": "kumaraswamy", "init_concentration": 0.0}], r"\[0\].init_concentration must be a positive"),
+        ([{"type": "gaussian", "learning_rate": -1}], r"\[0\].learning_rate must be a positive finite number"),
+        ([{"type": "gaussian", "activation": "swish"}], r"\[0\].activation is unknown: 'swish'. Use one of"),
+        ([{"type": "gaussian", "net_arch": [0]}], r"\[0\].net_arch must be a list of positive layer widths"),
+        ([{"type": "gaussian", "net_arch": "wide"}], r"\[0\].net_arch must be a list of positive layer widths"),
+        ([{"type": "gaussian", "kl_bounds": {"mean": 0}}], r"\[0\].kl_bounds.mean must be a positive finite number"),
+        ([{"type": "gaussian", "kl_bounds": {"logits": 1e-3}}], r"\[0\].kl_bounds.logits is not a parameter of a gaussian"),
+        ([{"type": "gaussian", "distractor": "no"}], r"\[0\].distractor must be True or False"),
+    ],
+    ids=lambda value: None,
+)
+def test_bad_components_spec_names_the_field(components, match):
+    with pytest.raises(ValueError, match=f"^components: +{match}"):
+        HMP("MlpPolicy", "Pendulum-v1", buffer_size=100, policy_kwargs=dict(components=components))
+
+
+@pytest.fixture(scope="module")
+def saved_model(tmp_path_factory):
+    path = tmp_path_factory.mktemp("model") / "hmp.zip"
+    HMP("MlpPolicy", "Pendulum-v1", **TINY).save(path)
+    return path
+
+
+def _truncated(path, tmp_path):
+    target = tmp_path / "truncated.zip"
+    target.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    return target
+
+
+def _corrupt(path, tmp_path):
+    target = tmp_path / "corrupt.zip"
+    content = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        member = archive.getinfo("policy.pth")
+    # Flip bytes inside the stored data of one member: the archive still opens, its CRC check fails.
+    start = member.header_offset + 30 + len(member.filename) + 100
+    content[start : start + 16] = bytes(255 - byte for byte in content[start : start + 16])
+    target.write_bytes(bytes(content))
+    return target
+
+
+def _foreign_zip(path, tmp_path):
+    target = tmp_path / "photos.zip"
+    with zipfile.ZipFile(target, "w") as archive:
+        archive.writestr("holiday.txt", "not a model")
+    return target
+
+
+def _not_a_zip(path, tmp_path):
+    target = tmp_path / "model.zip"
+    target.write_text("hello")
+    return target
+
+
+def _sac_model(path, tmp_path):
+    target = tmp_path / "sac.zip"
+    SAC("MlpPolicy", "Pendulum-v1", buffer_size=100, policy_kwargs=dict(net_arch=[8])).save(target)
+    return target
+
+
+def _missing(path, tmp_path):
+    return tmp_path / "nowhere" / "model"
+
+
+def _checkpoint_folder(path, tmp_path):
+    return save_checkpoint(HMP("MlpPolicy", "Pendulum-v1", **TINY), tmp_path / "checkpoints").parent
+
+
+@pytest.mark.parametrize(
+    "make_file, error, match",
+    [
+        (_missing, FileNotFoundError, r"No saved model at .*nowhere/model \(nor .*model.zip\). Check the path"),
+        (_checkpoint_folder, FileNotFoundError, r"checkpoints is a folder, not a saved model. It holds checkpoints"),
+        (_not_a_zip, ModelFileError, r"model.zip \(5 bytes\) is not a zip archive: it is truncated"),
+        # Half a model may still end in the zip of one of its .pth members, so it can open as an archive.
+        (_truncated, ModelFileError, r"truncated.zip (\(\d+ bytes\) is not a zip|is not a complete .*model).* truncated"),
+        (_corrupt, ModelFileError, r"corrupt.zip is (corrupt: its member 'policy.pth' fails the CRC|a damaged zip)"),
+        (_foreign_zip, ModelFileError, r"photos.zip is not a complete Stable-Baselines3 model: it has no 'data' member"),
+        (_sac_model, ModelFileError, r"sac.zip is not a HMP model: its policy comes from 'stable_baselines3.sac.policies'"
+                                     r".*load it with stable_baselines3.SAC.load\(\)"),
+    ],
+    ids=["missing", "folder", "not-a-zip", "truncated", "corrupt", "foreign-zip", "other-algorithm"],
+)
+def test_bad_model_file_names_the_file_and_the_fix(saved_model, tmp_path, make_file, error, match):
+    with pytest.raises(error, match=match):
+        HMP.load(make_file(saved_model, tmp_path))
+
+
+def test_the_intact_file_loads_with_or_without_zip_suffix(saved_model):
+    assert isinstance(HMP.load(saved_model), HMP)
+    assert isinstance(HMP.load(saved_model.with_suffix("")), HMP)
+    assert np.isfinite(HMP.load(saved_model).duals.temperature().item())
