@@ -234,6 +234,9 @@ def _curve(episodes: list[tuple[int, float]], grid: np.ndarray, window: float) -
         inside = (steps <= point) & (steps > point - window)
         if inside.any():
             curve[index] = returns[inside].mean()
+        elif index > 0:
+            # Many environments finish their 1000-step episodes together: hold the last value between bursts.
+            curve[index] = curve[index - 1]
     return curve
 
 
@@ -344,6 +347,7 @@ def parse_arguments() -> argparse.Namespace:
     )
     parser.add_argument("--algorithms", nargs="+", default=ALGORITHMS, choices=ALGORITHMS)
     parser.add_argument("--out", type=Path, default=Path("logs/hoof_compare"))
+    parser.add_argument("--plot-only", action="store_true", help="redraw table.md and figure6.png from results.json")
     arguments = parser.parse_args()
     unknown = [task for task in arguments.tasks if task not in gym.registry]
     if unknown:
@@ -372,7 +376,9 @@ def main() -> None:
         if record["steps"] in (arguments.steps, arguments.hmp_steps)
         and (record["algorithm"], record["task"], record["seed"]) not in planned
     ]
-    for task in arguments.tasks:
+    if arguments.plot_only:
+        records = json.loads(results_path.read_text())
+    for task in [] if arguments.plot_only else arguments.tasks:
         for seed in arguments.seeds:
             for algorithm in arguments.algorithms:
                 if algorithm == "hmp" and hmp_class is None:
