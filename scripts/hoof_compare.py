@@ -95,7 +95,7 @@ def load_zoo_settings(algorithm: str, task: str) -> dict[str, Any]:
     """
     Read ``zoo_configs/<algorithm>.yml`` for ``task`` and turn rl-zoo's strings into Python objects.
 
-    :param algorithm: one of ``hoof_a2c, a2c, hoof_trpo, trpo``
+    :param algorithm: one of ``hmp, hoof_a2c, a2c, hoof_trpo, trpo``
     :param task: Gymnasium id
     :return: constructor keyword arguments plus ``n_envs`` and ``normalize``
     """
@@ -142,11 +142,12 @@ def build(algorithm: str, task: str, seed: int, hmp_class: type[BaseAlgorithm] |
     """
     :return: the model and its (possibly normalised) training environment
     """
+    settings = load_zoo_settings(algorithm, task)
     if algorithm == "hmp":
         assert hmp_class is not None
-        env = make_vec_env(task, n_envs=1, seed=seed)
-        return hmp_class("MlpPolicy", env, policy_kwargs=dict(components="NKCD"), seed=seed), env
-    settings = load_zoo_settings(algorithm, task)
+        env = make_vec_env(task, n_envs=settings.pop("n_envs", 1), seed=seed)
+        settings.pop("normalize")
+        return hmp_class(settings.pop("policy"), env, seed=seed, **settings), env
     env = make_vec_env(task, n_envs=settings.pop("n_envs", 1), seed=seed)
     normalize = settings.pop("normalize")
     if normalize is not None:
