@@ -5,6 +5,7 @@ import zipfile
 import numpy as np
 import pytest
 from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_hmp import HMP
 from sb3_hmp.common.checkpoints import save_checkpoint
@@ -34,6 +35,7 @@ TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arc
         (dict(policy_kwargs=dict(bogus=1)), r"policy_kwargs has unknown keys \['bogus'\]. Accepted keys"),
         (dict(policy_kwargs=dict(selector_net_arch=[0])), r"policy_kwargs\['selector_net_arch'\] must be a list of positive"),
         (dict(policy_kwargs=dict(critic_net_arch="big")), r"policy_kwargs\['critic_net_arch'\] must be a list of positive"),
+        (dict(replay_buffer_class=ReplayBuffer), "replay_buffer_class must be RetraceReplayBuffer or a subclass"),
     ],
     ids=lambda value: None,
 )
@@ -48,6 +50,7 @@ def test_bad_constructor_argument_names_the_field(kwargs, match):
     [
         ([{"type": "gaussian", "colour": 1}], r"\[0\] has keys \['colour'\] that a gaussian component does not take"),
         ([{"init_std": 1.0}], r"\[0\].type is missing"),
+        (["gaussian"], r"\[0\] must be a dict such as \{'type': 'gaussian'\}"),
         (5, "must be a preset name or a list of dicts, got int"),
         ("random:x", "'random:K' needs a positive integer K"),
         ([{"type": "gaussian", "distractor": True}], "list holds only distractors"),
