@@ -87,4 +87,3 @@ def check_model_file(path: str | os.PathLike[str], algorithm: str, required_memb
             f"saved by another algorithm; {fix}, or pass a model saved by {algorithm}.save()."
         )
     return file
-

@@ -5,6 +5,8 @@ from typing import ClassVar
 
 import torch as th
 
+from sb3_hmp.common.utils import inverse_softplus
+
 # Distribution parameters of a group of G components: name -> tensor with leading shape [G, B, ...].
 DistributionParams = dict[str, th.Tensor]
 
@@ -90,3 +92,19 @@ def with_online_parameter(target: DistributionParams, online: DistributionParams
     mixed = dict(target)
     mixed[name] = online[name]
     return mixed
+
+
+def mean_and_std(raw: th.Tensor, action_dim: int, min_std: float) -> DistributionParams:
+    """
+    Location-scale heads (Gaussian, discrete Gaussian): the first D outputs are the mean, the last D give
+    std = softplus(raw) + min_std.
+    """
+    mean, raw_std = raw.split(action_dim, dim=-1)
+    return {"mean": mean, "std": th.nn.functional.softplus(raw_std) + min_std}
+
+
+def mean_and_std_initial_bias(action_dim: int, init_std: float, min_std: float) -> th.Tensor:
+    """:return: The output bias that makes ``mean_and_std`` start at mean 0 and std ``init_std``."""
+    bias = th.zeros(2 * action_dim)
+    bias[action_dim:] = inverse_softplus(init_std - min_std)
+    return bias

@@ -3,11 +3,9 @@
 from typing import ClassVar
 
 import torch as th
-from torch.nn import functional as F
 
-from sb3_hmp.common.components.base import DistributionParams
+from sb3_hmp.common.components.base import DistributionParams, mean_and_std, mean_and_std_initial_bias
 from sb3_hmp.common.components.discrete import DiscreteFamily
-from sb3_hmp.common.utils import inverse_softplus
 
 MIN_STD = 1e-3
 
@@ -25,13 +23,10 @@ class DiscreteGaussianFamily(DiscreteFamily):
         return 2 * self.action_dim
 
     def distribution_params(self, raw: th.Tensor) -> DistributionParams:
-        mean, raw_std = raw.split(self.action_dim, dim=-1)
-        return {"mean": mean, "std": F.softplus(raw_std) + MIN_STD}
+        return mean_and_std(raw, self.action_dim, MIN_STD)
 
     def initial_raw_bias(self, spec: dict) -> th.Tensor:
-        bias = th.zeros(self.raw_output_dim)
-        bias[self.action_dim :] = inverse_softplus(spec["init_std"] - MIN_STD)
-        return bias
+        return mean_and_std_initial_bias(self.action_dim, spec["init_std"], MIN_STD)
 
     def bin_log_probs(self, params: DistributionParams) -> th.Tensor:
         mean, std = params["mean"].unsqueeze(-1), params["std"].unsqueeze(-1)

@@ -4,10 +4,8 @@ from typing import ClassVar
 
 import torch as th
 from torch.distributions import Normal, kl_divergence
-from torch.nn import functional as F
 
-from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
-from sb3_hmp.common.utils import inverse_softplus
+from sb3_hmp.common.components.base import ComponentFamily, DistributionParams, mean_and_std, mean_and_std_initial_bias
 
 MIN_STD = 1e-4
 
@@ -27,13 +25,10 @@ class GaussianFamily(ComponentFamily):
         return 2 * self.action_dim
 
     def distribution_params(self, raw: th.Tensor) -> DistributionParams:
-        mean, raw_std = raw.split(self.action_dim, dim=-1)
-        return {"mean": mean, "std": F.softplus(raw_std) + MIN_STD}
+        return mean_and_std(raw, self.action_dim, MIN_STD)
 
     def initial_raw_bias(self, spec: dict) -> th.Tensor:
-        bias = th.zeros(self.raw_output_dim)
-        bias[self.action_dim :] = inverse_softplus(spec["init_std"] - MIN_STD)
-        return bias
+        return mean_and_std_initial_bias(self.action_dim, spec["init_std"], MIN_STD)
 
     @staticmethod
     def _normal(params: DistributionParams) -> Normal:
