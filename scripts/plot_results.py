@@ -84,7 +84,7 @@ def plot_learning_curves(grouped: dict[str, dict[str, list[RunRecord]]], path: P
         axis.legend(fontsize=7)
     for axis in list(axes.flat)[len(tasks) :]:
         axis.axis("off")
-    figure.suptitle("Mean evaluation return +- std across seeds (number of seeds in brackets)")
+    figure.suptitle("Evaluation return, mean +- std across seeds (seeds in brackets)", fontsize=10)
     figure.tight_layout()
     figure.savefig(path, dpi=DPI)
     plt.close(figure)
