@@ -85,11 +85,6 @@ def _restore_rng_states(model: BaseAlgorithm, states: dict[str, Any]) -> None:
     env = model.get_env()
     if env is None or states["envs"] is None:
         return
-    if len(states["envs"]) != env.num_envs:
-        raise ValueError(
-            f"load_checkpoint: the checkpoint holds {len(states['envs'])} envs, the given env has {env.num_envs}. Pass an "
-            "env with the same number of envs to resume exactly, or load the model alone with HMP.load."
-        )
     for index, generator in enumerate(states["envs"]):
         env.set_attr("np_random", generator, indices=[index])
     # SB3's VecEnv.seed() stores seeds for the next reset, which would replace the restored generators. It has no
@@ -194,6 +189,14 @@ def load_checkpoint(
     missing = [name for name in (MODEL_FILE, REPLAY_BUFFER_FILE, RNG_STATES_FILE) if not (checkpoint / name).is_file()]
     if missing:
         raise FileNotFoundError(f"load_checkpoint: {checkpoint} lacks {missing}; it was not written by save_checkpoint.")
+    with open(checkpoint / RNG_STATES_FILE, "rb") as file:
+        rng_states = pickle.load(file)
+    n_envs = env.num_envs if isinstance(env, VecEnv) else 1
+    if env is not None and rng_states["envs"] is not None and len(rng_states["envs"]) != n_envs:
+        raise ValueError(
+            f"load_checkpoint: the checkpoint holds {len(rng_states['envs'])} envs, the given env has {n_envs}. Pass an "
+            "env with the same number of envs to resume, or load the model alone with HMP.load."
+        )
     vec_normalize: VecNormalize | None = None
     if env is not None and (checkpoint / VEC_NORMALIZE_FILE).is_file():
         if isinstance(env, VecNormalize):
@@ -206,8 +209,7 @@ def load_checkpoint(
         env = vec_normalize
     model = model_class.load(checkpoint / MODEL_FILE, env=env, device=device, **kwargs)
     model.load_replay_buffer(checkpoint / REPLAY_BUFFER_FILE)
-    with open(checkpoint / RNG_STATES_FILE, "rb") as file:
-        _restore_rng_states(model, pickle.load(file))
+    _restore_rng_states(model, rng_states)
     if env is not None:
         _reset_envs(model, vec_normalize)
     return model

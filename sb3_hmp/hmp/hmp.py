@@ -544,6 +544,24 @@ class HMP(OffPolicyAlgorithm):
             path = check_model_file(path, cls.__name__, ("duals.pth", "dual_optimizer.pth"))
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
+    def load_replay_buffer(
+        self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
+    ) -> None:
+        previous = self.replay_buffer
+        super().load_replay_buffer(path, truncate_last_traj)
+        loaded = self.replay_buffer
+        problem = None
+        if not isinstance(loaded, RetraceReplayBuffer):
+            problem = f"holds a {type(loaded).__name__}, not the RetraceReplayBuffer of an HMP model"
+        elif loaded.n_envs != self.n_envs:
+            problem = f"holds the transitions of {loaded.n_envs} envs, but the model runs {self.n_envs}"
+        if problem is not None:
+            self.replay_buffer = previous  # the model keeps its own buffer
+            raise ValueError(
+                f"HMP.load_replay_buffer: {path} {problem}. Load it into a model with the same number of envs "
+                "(HMP.load(model_path, env=...)) saved by HMP.save_replay_buffer, or continue without it."
+            )
+
     def _excluded_save_params(self) -> list[str]:
         return [
             *super()._excluded_save_params(),

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_hmp import HMP
 from sb3_hmp.common.checkpoints import save_checkpoint
@@ -149,3 +150,22 @@ def test_the_intact_file_loads_with_or_without_zip_suffix(saved_model):
     assert isinstance(HMP.load(saved_model), HMP)
     assert isinstance(HMP.load(saved_model.with_suffix("")), HMP)
     assert np.isfinite(HMP.load(saved_model).duals.temperature().item())
+
+
+@pytest.mark.parametrize(
+    "n_envs, buffer_class, match",
+    [
+        (2, "hmp", r"holds the transitions of 1 envs, but the model runs 2. Load it into a model with the same number"),
+        (1, "sac", r"holds a ReplayBuffer, not the RetraceReplayBuffer of an HMP model"),
+    ],
+    ids=["other-n-envs", "other-algorithm"],
+)
+def test_bad_replay_buffer_file_is_rejected_and_the_model_keeps_its_buffer(tmp_path, n_envs, buffer_class, match):
+    source = HMP("MlpPolicy", "Pendulum-v1", **TINY) if buffer_class == "hmp" else SAC("MlpPolicy", "Pendulum-v1",
+                                                                                      buffer_size=100)
+    source.save_replay_buffer(tmp_path / "buffer.pkl")
+    model = HMP("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=n_envs), **TINY)
+    own_buffer = model.replay_buffer
+    with pytest.raises(ValueError, match=match):
+        model.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert model.replay_buffer is own_buffer
