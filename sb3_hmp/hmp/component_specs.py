@@ -112,7 +112,8 @@ def preset_names() -> list[str]:
 
 
 def _fail(field: str, problem: str, fix: str) -> None:
-    raise ValueError(f"components: {field} {problem}. {fix}")
+    subject = f"components: {field}" if field else "components:"
+    raise ValueError(f"{subject} {problem}. {fix}")
 
 
 def _validate_positive_number(value: Any, field: str) -> float:

@@ -260,7 +260,8 @@ class HMP(OffPolicyAlgorithm):
                 "Retrace needs stored behaviour log-probabilities and sequence sampling."
             )
         self.replay_buffer_kwargs = {"squash_steps": self.squash_steps, "gamma": self.gamma, **self.replay_buffer_kwargs}
-        self.policy_kwargs.setdefault("random_components_seed", self.seed)
+        # A copy, so the caller's dict is not changed.
+        self.policy_kwargs = {"random_components_seed": self.seed, **self.policy_kwargs}
         super()._setup_model()
         self._create_aliases()
         constraints = self.actor.constraints()

@@ -141,3 +141,17 @@ def test_bad_buffer_arguments_are_rejected():
         make_buffer(squash_steps=0)
     with pytest.raises(ValueError, match="optimize_memory_usage"):
         RetraceReplayBuffer(10, spaces.Box(-1, 1, (2,)), spaces.Box(-1, 1, (1,)), optimize_memory_usage=True)
+
+
+def test_a_reset_outside_an_episode_end_cuts_the_sequences():
+    buffer = make_buffer(squash_steps=1)
+    for t in range(3):
+        step(buffer, [[t, 0]], [[t + 1, 0]], [0.0], [1.0], [False], [False], [0.0])
+    buffer.drop_unfinished_transitions()  # e.g. learn() resets the envs mid-episode
+    for t in range(10, 13):
+        step(buffer, [[t, 0]], [[t + 1, 0]], [0.0], [1.0], [False], [False], [0.0])
+    assert buffer.dones[2, 0] == 1 and buffer.timeouts[2, 0] == 1  # a truncation: bootstraps, never crossed
+    sequences = buffer.sample_sequences(64, 6)
+    for b in range(64):
+        ids = sequences.observations[b, sequences.mask[b] > 0, 0]
+        assert not ((ids < 10).any() and (ids >= 10).any())
