@@ -106,11 +106,12 @@ def decoupled_mixture_log_probs(
     """
     log_weights = selector_log_probs.detach().transpose(0, 1).unsqueeze(1)  # [M, 1, B]
     weighted = log_weights + component_log_probs.detach()  # [M, N, B], all at target values
-    n_components = weighted.shape[0]
-    # log sum_{j != i} pi^H_j pi^L_j for every i, from target values only, so it stays out of the autograd graph.
-    others = ~th.eye(n_components, dtype=th.bool, device=weighted.device)
-    masked = th.where(others[:, :, None, None], weighted.unsqueeze(0), th.full_like(weighted, -th.inf).unsqueeze(0))
-    rest = th.logsumexp(masked, dim=1)  # [M, N, B]; -inf when M == 1
+    # log sum_{j != i} pi^H_j pi^L_j for every i, from prefix and suffix log-sums over the components (linear in M),
+    # and from target values only, so it stays out of the autograd graph.
+    empty = th.full_like(weighted[:1], -th.inf)
+    before = th.cat([empty, th.logcumsumexp(weighted, dim=0)[:-1]])
+    after = th.cat([th.logcumsumexp(weighted.flip(0), dim=0)[:-1].flip(0), empty])
+    rest = th.logaddexp(before, after)  # [M, N, B]; -inf when M == 1
     own = log_weights[component_index] + decoupled_component_log_probs  # [P, N, B]
     return th.logaddexp(rest[component_index], own)
 

@@ -448,9 +448,8 @@ class HMP(OffPolicyAlgorithm):
 
         # M-step (eq. 8): weighted maximum likelihood with one decoupled KL trust region per parameter group.
         online_next = self.actor(next_observations)
-        with th.no_grad():
-            target_component_log_probs = self.actor_target.component_log_probs(target_next, sampled_actions)
         decoupled = self.actor.decoupled_terms(online_next, target_next, sampled_actions)
+        target_component_log_probs = decoupled.target_log_probs
         selector_log_probs = mixture_log_prob(online_next.selector_log_probs, target_component_log_probs)
         component_log_probs = decoupled_mixture_log_probs(
             target_next.selector_log_probs, target_component_log_probs, decoupled.log_probs, decoupled.component_index
@@ -545,9 +544,7 @@ class HMP(OffPolicyAlgorithm):
             path = check_model_file(path, cls.__name__, ("duals.pth", "dual_optimizer.pth"))
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
-    def load_replay_buffer(
-        self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
-    ) -> None:
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
         previous = self.replay_buffer
         super().load_replay_buffer(path, truncate_last_traj)
         loaded = self.replay_buffer

@@ -95,9 +95,11 @@ class DecoupledTerms:
     What the decoupled M-step needs for P = sum over trainable components of their parameter groups.
 
     ``log_probs[p]`` is log pi^L_c(a|s) of component ``component_index[p]`` with parameter group p online and the
-    others at their target values; ``kl[p]`` is the matching KL(target || decoupled) per state.
+    others at their target values; ``kl[p]`` is the matching KL(target || decoupled) per state;
+    ``target_log_probs`` holds log pi^L_i(a|s) of every component at its target values.
     """
 
+    target_log_probs: th.Tensor  # [M, N, B]
     log_probs: th.Tensor  # [P, N, B]
     kl: th.Tensor  # [P, B]
     component_index: th.Tensor  # [P]
@@ -259,24 +261,27 @@ class MixtureActor(nn.Module):
         :param target: The target mixture (no gradient).
         :param actions: Shape [N, B, D].
         """
-        log_probs, kls, indices = [], [], []
+        target_log_probs, log_probs, kls, indices = [], [], [], []
         offset = 0
         for family, size, online_params, target_params in zip(
             self.families, self.group_sizes, online.group_params, target.group_params, strict=True
         ):
-            rows = self.trainable_components[offset : offset + size].repeat(len(family.parameter_names))
-            # All decoupled variants of the group stacked along the component axis: one log-prob and one KL call.
+            n_variants = len(family.parameter_names)
+            rows = self.trainable_components[offset : offset + size].repeat(n_variants)
+            # The target and every decoupled variant of the group, stacked along the component axis: one log-prob call.
             variants = [with_online_parameter(target_params, online_params, name) for name in family.parameter_names]
-            stacked = {key: th.cat([variant[key] for variant in variants]) for key in target_params}
-            stacked_target = {
-                key: value.repeat(len(variants), *([1] * (value.dim() - 1))) for key, value in target_params.items()
+            stacked = {key: th.cat([target_params[key]] + [variant[key] for variant in variants]) for key in target_params}
+            group_log_probs = family.log_prob(stacked, actions)
+            target_log_probs.append(group_log_probs[:size].detach())
+            log_probs.append(group_log_probs[size:][rows])
+            variant_params = {key: value[size:] for key, value in stacked.items()}
+            repeated_target = {
+                key: value.repeat(n_variants, *([1] * (value.dim() - 1))) for key, value in target_params.items()
             }
-            log_probs.append(family.log_prob(stacked, actions)[rows])
-            kls.append(family.kl_divergence(stacked_target, stacked)[rows])
-            component_indices = th.arange(offset, offset + size, device=rows.device).repeat(len(variants))
-            indices.append(component_indices[rows])
+            kls.append(family.kl_divergence(repeated_target, variant_params)[rows])
+            indices.append(th.arange(offset, offset + size, device=rows.device).repeat(n_variants)[rows])
             offset += size
-        return DecoupledTerms(th.cat(log_probs), th.cat(kls), th.cat(indices))
+        return DecoupledTerms(th.cat(target_log_probs), th.cat(log_probs), th.cat(kls), th.cat(indices))
 
     @staticmethod
     def selector_kl(target: MixtureDistribution, online: MixtureDistribution) -> th.Tensor:

@@ -136,8 +136,12 @@ def _checkpoint_folder(path, tmp_path):
         (_truncated, ModelFileError, r"truncated.zip (\(\d+ bytes\) is not a zip|is not a complete .*model).* truncated"),
         (_corrupt, ModelFileError, r"corrupt.zip is (corrupt: its member 'policy.pth' fails the CRC|a damaged zip)"),
         (_foreign_zip, ModelFileError, r"photos.zip is not a complete Stable-Baselines3 model: it has no 'data' member"),
-        (_sac_model, ModelFileError, r"sac.zip is not a HMP model: its policy comes from 'stable_baselines3.sac.policies'"
-                                     r".*load it with stable_baselines3.SAC.load\(\)"),
+        (
+            _sac_model,
+            ModelFileError,
+            r"sac.zip is not a HMP model: its policy comes from 'stable_baselines3.sac.policies'"
+            r".*load it with stable_baselines3.SAC.load\(\)",
+        ),
     ],
     ids=["missing", "folder", "not-a-zip", "truncated", "corrupt", "foreign-zip", "other-algorithm"],
 )
@@ -161,8 +165,9 @@ def test_the_intact_file_loads_with_or_without_zip_suffix(saved_model):
     ids=["other-n-envs", "other-algorithm"],
 )
 def test_bad_replay_buffer_file_is_rejected_and_the_model_keeps_its_buffer(tmp_path, n_envs, buffer_class, match):
-    source = HMP("MlpPolicy", "Pendulum-v1", **TINY) if buffer_class == "hmp" else SAC("MlpPolicy", "Pendulum-v1",
-                                                                                      buffer_size=100)
+    source = (
+        HMP("MlpPolicy", "Pendulum-v1", **TINY) if buffer_class == "hmp" else SAC("MlpPolicy", "Pendulum-v1", buffer_size=100)
+    )
     source.save_replay_buffer(tmp_path / "buffer.pkl")
     model = HMP("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=n_envs), **TINY)
     own_buffer = model.replay_buffer

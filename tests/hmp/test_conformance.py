@@ -73,15 +73,23 @@ def test_train_sets_training_mode_and_predict_sets_eval_mode():
 
 def test_eval_callback_stops_on_reward_threshold_inside_a_callback_list(tmp_path):
     stop = StopTrainingOnRewardThreshold(reward_threshold=-1e9, verbose=0)  # any return beats it: stop at once
-    evaluation = EvalCallback(make_vec_env("Pendulum-v1"), callback_on_new_best=stop, eval_freq=60, n_eval_episodes=1,
-                              log_path=str(tmp_path), best_model_save_path=str(tmp_path))
+    evaluation = EvalCallback(
+        make_vec_env("Pendulum-v1"),
+        callback_on_new_best=stop,
+        eval_freq=60,
+        n_eval_episodes=1,
+        log_path=str(tmp_path),
+        best_model_save_path=str(tmp_path),
+    )
     checkpoints = CheckpointCallback(save_freq=30, save_path=str(tmp_path / "ckpt"), save_replay_buffer=True)
     model = tiny_hmp()
     model.learn(10_000, callback=CallbackList([evaluation, checkpoints]))
     assert model.num_timesteps == 60
     assert (tmp_path / "best_model.zip").exists() and HMP.load(tmp_path / "best_model.zip").num_timesteps == 60
     assert sorted(path.name for path in (tmp_path / "ckpt").iterdir()) == [
-        "rl_model_30_steps.zip", "rl_model_60_steps.zip", "rl_model_replay_buffer_30_steps.pkl",
+        "rl_model_30_steps.zip",
+        "rl_model_60_steps.zip",
+        "rl_model_replay_buffer_30_steps.pkl",
         "rl_model_replay_buffer_60_steps.pkl",
     ]
 
@@ -161,8 +169,13 @@ def test_policy_alone_is_saved_and_loaded(tmp_path):
     assert policy.actor.component_specs == model.actor.component_specs
 
 
-@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
-    not th.cuda.is_available(), reason="no CUDA device on this machine"))])
+@pytest.mark.parametrize(
+    "device",
+    [
+        "cpu",
+        pytest.param("cuda", marks=pytest.mark.skipif(not th.cuda.is_available(), reason="no CUDA device on this machine")),
+    ],
+)
 def test_load_onto_a_device(tmp_path, device):
     model = tiny_hmp()
     model.learn(60)
@@ -172,6 +185,7 @@ def test_load_onto_a_device(tmp_path, device):
     assert all(parameter.device.type == device for parameter in loaded.policy.parameters())
     assert loaded.duals.log_temperature.device.type == device and loaded.constraint_epsilons.device.type == device
     obs = model.env.reset()
-    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0],
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0], rtol=1e-5
+    )
     loaded.learn(60, reset_num_timesteps=False)

@@ -85,9 +85,9 @@ def test_save_load_gives_identical_actions_and_learning_continues(tmp_path):
     for name in ("log_temperature", "log_multipliers"):
         assert th.equal(getattr(model.duals, name), getattr(loaded.duals, name))
     assert loaded.dual_optimizer.state_dict()["state"], "dual optimizer state was not restored"
-    assert th.equal(
-        next(iter(model.actor_target.parameters())), next(iter(loaded.actor_target.parameters()))
-    ), "target policy was not restored"
+    assert th.equal(next(iter(model.actor_target.parameters())), next(iter(loaded.actor_target.parameters()))), (
+        "target policy was not restored"
+    )
     parameters_before = [p.clone() for p in loaded.actor.parameters()]
     loaded.learn(200, reset_num_timesteps=False)
     assert loaded.num_timesteps == 400
@@ -149,9 +149,16 @@ def test_callbacks_progress_bar_and_logged_keys(tmp_path):
     assert (tmp_path / "evaluations.npz").exists()
     assert any((tmp_path / "ckpt").iterdir())
     header = (tmp_path / "log" / "progress.csv").read_text().splitlines()[0].split(",")
-    for key in ("train/temperature", "train/critic_loss", "train/q_mean", "train/lambda/selector",
-                "train/lambda/0_gaussian/mean", "train/kl_over_epsilon/1_kumaraswamy/a",
-                "train/selector_activation/2_categorical", "rollout/selected_3_discrete_gaussian"):
+    for key in (
+        "train/temperature",
+        "train/critic_loss",
+        "train/q_mean",
+        "train/lambda/selector",
+        "train/lambda/0_gaussian/mean",
+        "train/kl_over_epsilon/1_kumaraswamy/a",
+        "train/selector_activation/2_categorical",
+        "rollout/selected_3_discrete_gaussian",
+    ):
         assert key in header, key
 
 

@@ -71,6 +71,7 @@ def test_each_decoupled_loss_reaches_only_its_parameter_group(components):
     actions, _ = target.sample(target_mixture, 6)
     decoupled = actor.decoupled_terms(online_mixture, target_mixture, actions)
     target_log_probs = target.component_log_probs(target_mixture, actions)
+    assert th.allclose(decoupled.target_log_probs, target_log_probs)
     log_probs = decoupled_mixture_log_probs(
         target_mixture.selector_log_probs, target_log_probs, decoupled.log_probs, decoupled.component_index
     )
