@@ -106,14 +106,29 @@ def decoupled_mixture_log_probs(
     """
     log_weights = selector_log_probs.detach().transpose(0, 1).unsqueeze(1)  # [M, 1, B]
     weighted = log_weights + component_log_probs.detach()  # [M, N, B], all at target values
-    # log sum_{j != i} pi^H_j pi^L_j for every i, from prefix and suffix log-sums over the components (linear in M),
-    # and from target values only, so it stays out of the autograd graph.
-    empty = th.full_like(weighted[:1], -th.inf)
-    before = th.cat([empty, th.logcumsumexp(weighted, dim=0)[:-1]])
-    after = th.cat([th.logcumsumexp(weighted.flip(0), dim=0)[:-1].flip(0), empty])
-    rest = th.logaddexp(before, after)  # [M, N, B]; -inf when M == 1
+    rest = _log_sum_of_others(weighted)
     own = log_weights[component_index] + decoupled_component_log_probs  # [P, N, B]
     return th.logaddexp(rest[component_index], own)
+
+
+def _log_sum_of_others(log_terms: th.Tensor) -> th.Tensor:
+    """
+    log sum_{j != i} exp(log_terms[j]) for every i, from running log-sums before and after i: 3M element-wise ops on
+    [N, B] slices, where the masked M x M log-sum-exp would cost M times more (and torch's logcumsumexp over a leading
+    axis is slow on CPU). Runs without gradient: it only ever sees target values.
+
+    :param log_terms: Shape [M, ...].
+    :return: Shape [M, ...]; -inf when M == 1.
+    """
+    with th.no_grad():
+        n_terms = log_terms.shape[0]
+        before = [th.full_like(log_terms[0], -th.inf)]
+        for i in range(1, n_terms):
+            before.append(th.logaddexp(before[-1], log_terms[i - 1]))
+        after = [th.full_like(log_terms[0], -th.inf)]
+        for i in range(n_terms - 2, -1, -1):
+            after.append(th.logaddexp(after[-1], log_terms[i + 1]))
+        return th.logaddexp(th.stack(before), th.stack(after[::-1]))
 
 
 def kl_trust_region_losses(mean_kl: th.Tensor, multipliers: th.Tensor, epsilons: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
