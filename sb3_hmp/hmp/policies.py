@@ -57,11 +57,20 @@ class ComponentGroupNetwork(nn.Module):
         :param features: Shape [B, input_dim].
         :return: Raw head outputs, shape [G, B, raw_output_dim].
         """
+        if len(self.members) == 1:
+            # A group of one: plain linear layers, fewer ops than stacking (most mixtures are mostly singletons).
+            hidden = features
+            layers: nn.ModuleList = self.members[0]  # type: ignore[assignment]
+            for layer_index, layer in enumerate(layers):
+                hidden = layer(hidden)
+                if layer_index < self.n_layers - 1:
+                    hidden = self.activation(hidden)
+            return hidden.unsqueeze(0)
         hidden = features.unsqueeze(0)
         for layer_index in range(self.n_layers):
             weight = th.stack([member[layer_index].weight for member in self.members])  # type: ignore[index]
             bias = th.stack([member[layer_index].bias for member in self.members])  # type: ignore[index]
-            hidden = th.matmul(hidden, weight.transpose(1, 2)) + bias.unsqueeze(1)
+            hidden = th.baddbmm(bias.unsqueeze(1), hidden.expand(weight.shape[0], -1, -1), weight.transpose(1, 2))
             if layer_index < self.n_layers - 1:
                 hidden = self.activation(hidden)
         return hidden

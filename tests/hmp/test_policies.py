@@ -7,8 +7,8 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
 from sb3_hmp.common.mpo_losses import decoupled_mixture_log_probs, weighted_log_likelihood_loss
-from sb3_hmp.hmp.component_specs import resolve_components
-from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor
+from sb3_hmp.hmp.component_specs import make_family, resolve_components
+from sb3_hmp.hmp.policies import ComponentGroupNetwork, HMPPolicy, MixtureActor
 
 OBS_SPACE = spaces.Box(-1, 1, (3,), np.float32)
 
@@ -50,6 +50,17 @@ def test_deterministic_action_is_the_mode_of_the_top_component():
     for b in range(6):
         assert best[b] == mixture.selector_log_probs[b].argmax()
         assert th.allclose(actions[b], modes[best[b], b])
+
+
+@pytest.mark.parametrize("components", ["RHPO", "MPO"])
+def test_batched_group_network_equals_each_member_run_alone(components):
+    specs = resolve_components(components)
+    family = make_family(specs[0], 2, 0.1)
+    network = ComponentGroupNetwork(3, specs, family)
+    features = th.randn(5, 3)
+    batched = network(features)
+    alone = th.stack([layers[1](network.activation(layers[0](features))) for layers in network.members])
+    assert th.allclose(batched, alone, atol=1e-6)
 
 
 def test_components_are_grouped_but_names_keep_the_users_order():
