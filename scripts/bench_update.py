@@ -87,18 +87,22 @@ def main() -> None:
             timings[name].append(time_steps(model, args.steps_per_round))
 
     medians = {name: statistics.median(values) for name, values in timings.items()}
-    reference = medians["HMP MPO"]
+    # Ratios are paired round by round, so a slowdown of the machine during one round cancels out.
+    ratios = {
+        name: statistics.median(value / base for value, base in zip(values, timings["HMP MPO"], strict=True))
+        for name, values in timings.items()
+    }
     targets = {"HMP NKCD": "<= 1.5", "HMP random:10": "<= 3.0"}
     print(
         f"\nms per gradient step, {args.env}, batch {args.batch_size} x {args.sequence_length}, critic {args.width}x2, "
         f"{args.rounds} rounds x {args.steps_per_round} steps, torch threads {th.get_num_threads()}\n"
     )
-    print("| model | ms/step (median) | min | max | ratio to HMP MPO | target |")
+    print("| model | ms/step (median) | min | max | ratio to HMP MPO (median of per-round ratios) | target |")
     print("|---|---|---|---|---|---|")
     for name, median in medians.items():
         print(
             f"| {name} | {median:.1f} | {min(timings[name]):.1f} | {max(timings[name]):.1f} | "
-            f"{median / reference:.2f} | {targets.get(name, '')} |"
+            f"{ratios[name]:.2f} | {targets.get(name, '')} |"
         )
 
 
