@@ -31,6 +31,15 @@ def best_rate(run: Callable[[], None], n_steps: int, rounds: list[float]) -> Non
     rounds.append(n_steps / (time.process_time() - start))
 
 
+def wrapped_runners(env_id: str, actions: np.ndarray) -> tuple[Callable[[], None], Callable[[], None]]:
+    """
+    :return: Runners of our env alone (``.unwrapped``) and of the full ``gym.make`` stack, whose OrderEnforcing and
+        PassiveEnvChecker are Gymnasium's.
+    """
+    full = gym.make(env_id)
+    return wrapped_runner(full.unwrapped, actions), wrapped_runner(full, actions)
+
+
 def wrapped_runner(env: gym.Env, actions: np.ndarray) -> Callable[[], None]:
     # Seeded once, outside the timed runs: a seeded reset rebuilds a dm_control task (~80 ms), the raw side never does.
     env.reset(seed=0)
@@ -45,7 +54,7 @@ def wrapped_runner(env: gym.Env, actions: np.ndarray) -> Callable[[], None]:
     return run
 
 
-def dmc_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None]]]:
+def dmc_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None], Callable[[], None]]]:
     from dm_control import suite
 
     pairs = []
@@ -61,12 +70,11 @@ def dmc_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], 
                 if raw_env.step(control).last() or step % EPISODE == 0:
                     raw_env.reset()
 
-        wrapped = wrapped_runner(gym.make(sb3_hmp.envs.dmc_env_id(domain, task)), actions)
-        pairs.append((f"dmc {domain}-{task}", raw, wrapped))
+        pairs.append((f"dmc {domain}-{task}", raw, *wrapped_runners(sb3_hmp.envs.dmc_env_id(domain, task), actions)))
     return pairs
 
 
-def anymal_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None]]]:
+def anymal_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None], Callable[[], None]]]:
     import mujoco
 
     from sb3_hmp.envs.anymal import DEFAULT_JOINT_ANGLES, primitive_model_path
@@ -85,11 +93,10 @@ def anymal_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[
             if step % EPISODE == 0:
                 mujoco.mj_resetDataKeyframe(model, data, 0)
 
-    wrapped = wrapped_runner(gym.make("sb3_hmp/anymal-walk-v0"), actions)
-    return [("anymal walk", raw, wrapped)]
+    return [("anymal walk", raw, *wrapped_runners("sb3_hmp/anymal-walk-v0", actions))]
 
 
-def metaworld_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None]]]:
+def metaworld_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callable[[], None], Callable[[], None]]]:
     import metaworld
 
     benchmark = metaworld.MT1("reach-v3", seed=0)
@@ -104,8 +111,7 @@ def metaworld_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callabl
             if step % EPISODE == 0:
                 raw_env.reset()
 
-    wrapped = wrapped_runner(gym.make("sb3_hmp/metaworld-reach-v3"), actions)
-    return [("metaworld reach-v3", raw, wrapped)]
+    return [("metaworld reach-v3", raw, *wrapped_runners("sb3_hmp/metaworld-reach-v3", actions))]
 
 
 FAMILIES = {"dmc": dmc_pairs, "anymal": anymal_pairs, "metaworld": metaworld_pairs}
@@ -126,22 +132,26 @@ def main() -> None:
     except ImportError:
         pass
 
-    print(f"CPU-time steps/s, best of {args.rounds} alternating rounds of {args.steps} steps; gym.make stack included")
-    print(f"| {'environment':<24} | {'raw steps/s':>11} | {'wrapper steps/s':>15} | {'overhead':>8} |")
-    print(f"|{'-' * 26}|{'-' * 13}:|{'-' * 17}:|{'-' * 9}:|")
+    print(f"CPU-time steps/s, best of {args.rounds} alternating rounds of {args.steps} steps")
+    print("| environment | raw steps/s | ours steps/s | our overhead | gym.make steps/s | overhead with gym.make |")
+    print("|---|---:|---:|---:|---:|---:|")
     for family in args.families:
-        for name, raw, wrapped in FAMILIES[family](args.steps):
-            raw_rates: list[float] = []
-            wrapped_rates: list[float] = []
-            raw()  # warm-up: first-call allocations and caches
-            wrapped()
+        for name, *runners in FAMILIES[family](args.steps):
+            rates: list[list[float]] = [[] for _ in runners]
+            for run in runners:  # warm-up: first-call allocations and caches
+                run()
             for _ in range(args.rounds):
-                best_rate(raw, args.steps, raw_rates)
-                best_rate(wrapped, args.steps, wrapped_rates)
-            raw_rate, wrapped_rate = max(raw_rates), max(wrapped_rates)
-            overhead = raw_rate / wrapped_rate - 1.0
-            print(f"| {name:<24} | {raw_rate:>11,.0f} | {wrapped_rate:>15,.0f} | {overhead:>8.1%} |")
-    print("overhead = raw rate / wrapper rate - 1 (extra time per step); targets: <= 10 %, ANYmal >= 5,000 steps/s")
+                for run, run_rates in zip(runners, rates, strict=True):
+                    best_rate(run, args.steps, run_rates)
+            raw_rate, ours_rate, full_rate = (max(run_rates) for run_rates in rates)
+            print(
+                f"| {name} | {raw_rate:,.0f} | {ours_rate:,.0f} | {raw_rate / ours_rate - 1.0:.1%} | "
+                f"{full_rate:,.0f} | {raw_rate / full_rate - 1.0:.1%} |"
+            )
+    print(
+        "overhead = raw rate / wrapper rate - 1 (extra time per step); 'ours' is the env alone, 'gym.make' adds "
+        "Gymnasium's OrderEnforcing and PassiveEnvChecker; targets: ours <= 10 %, ANYmal >= 5,000 steps/s"
+    )
 
 
 if __name__ == "__main__":
