@@ -1,5 +1,6 @@
 """scripts/run_benchmark.py and the Makefile's benchmark targets (the shared tiny runs use the script itself)."""
 
+import os
 import subprocess
 
 import pytest
@@ -30,9 +31,12 @@ def test_bad_arguments_are_refused(arguments, message, tmp_path, capsys):
 
 
 def test_make_prints_the_figure_targets_with_overrides():
+    # Under `make test` the outer make's MAKEFLAGS would make this one print "Entering/Leaving directory" lines.
+    environment = {key: value for key, value in os.environ.items() if key not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS")}
     result = subprocess.run(
-        ["make", "-n", "benchmark-fig4", "TASKS=Pendulum-v1", "SEEDS=4 5", "STEPS=300", "JOBS=2"],
+        ["make", "--no-print-directory", "-n", "benchmark-fig4", "TASKS=Pendulum-v1", "SEEDS=4 5", "STEPS=300", "JOBS=2"],
         cwd=REPO,
+        env=environment,
         capture_output=True,
         text=True,
     )
