@@ -10,6 +10,9 @@ sb3_hmp/dmc-cartpole-swingup-v0: &dmc
   policy: 'MlpPolicy'
   learning_rate: !!float 2e-4
   learning_starts: 1000
+  # Acme's MPO learner cadence (observations_per_step = batch 256 / samples_per_insert 32 = 8 env steps per learner
+  # step), the likely basis of the paper's runs. It also keeps a 1M-step run near 2 h on one laptop core.
+  train_freq: 8
   batch_size: 32
   sequence_length: 10
   n_action_samples: 20
