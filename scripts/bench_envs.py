@@ -3,10 +3,12 @@ Steps per second of sb3_hmp's environments beside the raw environments they wrap
 
 Raw baselines: dm_control's own ``Environment.step`` (dict observations, actions already in the task's bounds), a
 plain ``mujoco.mj_step`` loop on the unmodified ANYmal MJCF (same PD gains, same joint targets), and Metaworld's
-bare ``SawyerXYZEnv``. Each pair replays the same action sequence from the same seed; rounds alternate raw and
-wrapped runs and the best round counts. Rates are CPU-time steps/s of this one process (about one core's worth).
+bare ``SawyerXYZEnv``. Each pair replays the same action sequence from the same seed. Every round runs the raw and
+the wrapped environments once each, in an order that alternates between rounds; overheads are medians of the
+per-round ratios, so that slow drifts of the machine cancel. Rates are CPU-time steps/s of this one process (about
+one core's worth), medians over rounds.
 
-Usage: ``OMP_NUM_THREADS=1 python scripts/bench_envs.py [--steps 3000] [--rounds 3] [--families dmc anymal metaworld]``
+Usage: ``OMP_NUM_THREADS=1 python scripts/bench_envs.py [--steps 1000] [--rounds 15] [--families dmc anymal metaworld]``
 """
 
 import argparse
@@ -25,19 +27,28 @@ DMC_TASKS = [("cartpole", "swingup"), ("cheetah", "run"), ("walker", "walk"), ("
 EPISODE = 500  # steps between resets in every runner, so that resets weigh the same on both sides
 
 
-def best_rate(run: Callable[[], None], n_steps: int, rounds: list[float]) -> None:
+def cpu_seconds(run: Callable[[], None]) -> float:
     start = time.process_time()
     run()
-    rounds.append(n_steps / (time.process_time() - start))
+    return time.process_time() - start
+
+
+def ours_inside(env: gym.Env) -> gym.Env:
+    """
+    :return: The outermost layer of ``env`` written by sb3_hmp: ``.unwrapped`` would skip our Metaworld wrapper.
+    """
+    while not type(env).__module__.startswith("sb3_hmp"):
+        env = env.env  # type: ignore[attr-defined]
+    return env
 
 
 def wrapped_runners(env_id: str, actions: np.ndarray) -> tuple[Callable[[], None], Callable[[], None]]:
     """
-    :return: Runners of our env alone (``.unwrapped``) and of the full ``gym.make`` stack, whose OrderEnforcing and
-        PassiveEnvChecker are Gymnasium's.
+    :return: Runners of our env alone and of the full ``gym.make`` stack, whose OrderEnforcing and PassiveEnvChecker
+        are Gymnasium's.
     """
     full = gym.make(env_id)
-    return wrapped_runner(full.unwrapped, actions), wrapped_runner(full, actions)
+    return wrapped_runner(ours_inside(full), actions), wrapped_runner(full, actions)
 
 
 def wrapped_runner(env: gym.Env, actions: np.ndarray) -> Callable[[], None]:
@@ -119,8 +130,8 @@ FAMILIES = {"dmc": dmc_pairs, "anymal": anymal_pairs, "metaworld": metaworld_pai
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=3000, help="steps per measured run")
-    parser.add_argument("--rounds", type=int, default=3, help="alternating raw/wrapped rounds; the best counts")
+    parser.add_argument("--steps", type=int, default=1000, help="steps per measured run")
+    parser.add_argument("--rounds", type=int, default=15, help="rounds of one raw and one wrapped run each")
     parser.add_argument("--families", nargs="+", choices=sorted(FAMILIES), default=list(FAMILIES))
     args = parser.parse_args()
     if args.steps < EPISODE or args.rounds < 1:
@@ -132,24 +143,29 @@ def main() -> None:
     except ImportError:
         pass
 
-    print(f"CPU-time steps/s, best of {args.rounds} alternating rounds of {args.steps} steps")
-    print("| environment | raw steps/s | ours steps/s | our overhead | gym.make steps/s | overhead with gym.make |")
+    print(f"CPU-time steps/s, medians of {args.rounds} rounds of {args.steps} steps per environment")
+    print("| environment | raw steps/s | ours steps/s | our overhead [IQR] | gym.make steps/s | overhead with gym.make |")
     print("|---|---:|---:|---:|---:|---:|")
     for family in args.families:
         for name, *runners in FAMILIES[family](args.steps):
-            rates: list[list[float]] = [[] for _ in runners]
             for run in runners:  # warm-up: first-call allocations and caches
                 run()
-            for _ in range(args.rounds):
-                for run, run_rates in zip(runners, rates, strict=True):
-                    best_rate(run, args.steps, run_rates)
-            raw_rate, ours_rate, full_rate = (max(run_rates) for run_rates in rates)
+            seconds = np.empty((args.rounds, len(runners)))
+            for round_index in range(args.rounds):
+                order = range(len(runners)) if round_index % 2 == 0 else reversed(range(len(runners)))
+                for runner_index in order:
+                    seconds[round_index, runner_index] = cpu_seconds(runners[runner_index])
+            raw_rate, ours_rate, full_rate = args.steps / np.median(seconds, axis=0)
+            ours_overhead = seconds[:, 1] / seconds[:, 0] - 1.0
+            full_overhead = seconds[:, 2] / seconds[:, 0] - 1.0
+            quartiles = np.percentile(ours_overhead, [25, 75])
             print(
-                f"| {name} | {raw_rate:,.0f} | {ours_rate:,.0f} | {raw_rate / ours_rate - 1.0:.1%} | "
-                f"{full_rate:,.0f} | {raw_rate / full_rate - 1.0:.1%} |"
+                f"| {name} | {raw_rate:,.0f} | {ours_rate:,.0f} | {np.median(ours_overhead):.1%} "
+                f"[{quartiles[0]:.1%}, {quartiles[1]:.1%}] | {full_rate:,.0f} | {np.median(full_overhead):.1%} |",
+                flush=True,
             )
     print(
-        "overhead = raw rate / wrapper rate - 1 (extra time per step); 'ours' is the env alone, 'gym.make' adds "
+        "overhead = median over rounds of (wrapper time / raw time - 1); 'ours' is the env alone, 'gym.make' adds "
         "Gymnasium's OrderEnforcing and PassiveEnvChecker; targets: ours <= 10 %, ANYmal >= 5,000 steps/s"
     )
 

@@ -235,7 +235,8 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """
         if self._needs_reset:
             raise RuntimeError("The episode has ended (or never started): call reset() before step().")
-        control = np.asarray(action).clip(-1.0, 1.0)
+        # Rewards read the (clipped) control, so MuJoCo's own clamping is not enough; two ufuncs cost less than np.clip.
+        control = np.minimum(np.maximum(action, -1.0), 1.0)
         if self._rescale_actions:
             control = control * self._action_half_range + self._action_center
         time_step = self._env.step(control)

@@ -95,6 +95,19 @@ def test_torques_follow_the_pd_law_and_never_exceed_the_limit():
     assert largest == pytest.approx(30.0), "bang-bang targets must saturate the drives"
 
 
+def test_actions_outside_the_bounds_act_and_observe_as_clipped():
+    rng = np.random.default_rng(3)
+    wide, clipped = AnymalEnv(), AnymalEnv()
+    observations = [wide.reset(seed=5)[0], clipped.reset(seed=5)[0]]
+    np.testing.assert_array_equal(*observations)
+    for _ in range(20):
+        action = rng.uniform(-3.0, 3.0, size=12)
+        wide_step, clipped_step = wide.step(action), clipped.step(np.clip(action, -1.0, 1.0))
+        np.testing.assert_allclose(wide_step[0], clipped_step[0], rtol=1e-6, atol=1e-6)
+        assert wide_step[1] == pytest.approx(clipped_step[1], rel=1e-9)
+        np.testing.assert_allclose(wide_step[0][-12:], np.clip(action, -1.0, 1.0), rtol=1e-6)
+
+
 def test_pd_controller_closed_form():
     controller = PDController(kp=80.0, kd=2.0, torque_limit=80.0, action_scale=0.5)
     np.testing.assert_allclose(controller.targets(np.array([2.0, -0.5]), np.array([0.1, 0.2])), [0.6, -0.05])

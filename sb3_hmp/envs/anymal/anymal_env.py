@@ -44,6 +44,8 @@ _OBSERVATION_SCALE = np.concatenate(
     ]
 ).astype(np.float32)
 
+_OBSERVATION_UPPER = np.concatenate([np.full(33, np.inf), np.ones(12)]).astype(np.float32)
+
 _TERMINAL_BODIES = ("base", "LF_THIGH", "RF_THIGH", "LH_THIGH", "RH_THIGH")
 _PREFIX = "sb3_hmp_"
 _TOUCH_MARGIN = 0.01
@@ -295,8 +297,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         self._base_height_qpos = int(model.jnt_qposadr[root_joint]) + 2
         state = int(model.sensor(_PREFIX + "linvel").adr[0])
         self._state_sensors = slice(state, state + 9 + 2 * len(JOINT_NAMES))
-        self._forward_velocity = state
-        self._upright = state + 8
+        self._scalar_sensors = np.array([state, state + 8])  # forward velocity, z component of the base's up axis
         touch_ids = [
             sensor_id for sensor_id in range(model.nsensor) if model.sensor(sensor_id).name.startswith(_PREFIX + "touch")
         ]
@@ -312,10 +313,10 @@ class AnymalEnv(MujocoEnv, EzPickle):
         observation = np.concatenate((self.data.sensordata[self._state_sensors], self._last_action), dtype=np.float32)
         observation -= _OBSERVATION_OFFSET
         observation *= _OBSERVATION_SCALE
+        # Clips the last action to [-1, 1] (the other bounds are infinite): two in-place ufuncs cost less than np.clip.
+        np.minimum(observation, _OBSERVATION_UPPER, out=observation)
+        np.maximum(observation, -_OBSERVATION_UPPER, out=observation)
         return observation
-
-    def _has_fallen(self, sensors: np.ndarray) -> bool:
-        return bool(sensors[self._upright] < self.min_upright) or bool(np.count_nonzero(sensors[self._touch]))
 
     # MujocoEnv annotates float64 observations and rewards; ours are float32 arrays and Python floats.
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
@@ -326,9 +327,11 @@ class AnymalEnv(MujocoEnv, EzPickle):
         :return: Observation, reward, terminated (fall), truncated (always False; the registered TimeLimit truncates),
             info with ``forward_velocity`` (m/s), ``torque_cost`` and ``base_height`` (m).
         """
-        action = np.asarray(action, dtype=np.float32).clip(-1.0, 1.0)
+        # Each numpy call costs about 0.5 us, over half a percent of the physics step: hence few, fused ones.
         model, data = self.model, self.data
-        # The actuators hold the stance offset and the action scale (PDController.configure): ctrl is the action.
+        # The actuators hold the stance offset and the action scale (PDController.configure): ctrl is the action, and
+        # MuJoCo clamps it to their [-1, 1] control range, so clipping here as well would only cost time (the observation
+        # clips its copy of the action).
         data.ctrl[self._actuator_ids] = action
         # The same substeps as mj_step(nstep=frame_skip), with the first step's halves moved: its first half (mj_step1)
         # ran at the end of the previous step, so the position and velocity stages (and the sensors read below) are
@@ -339,11 +342,11 @@ class AnymalEnv(MujocoEnv, EzPickle):
         mujoco.mj_step1(model, data)
         self._last_action = action
         sensors = data.sensordata
-        forward_velocity = float(sensors[self._forward_velocity])
+        forward_velocity, upright = sensors[self._scalar_sensors].tolist()
         torques = data.actuator_force
         torque_cost = self.torque_cost_weight * float(torques @ torques)
         reward = self.forward_reward_weight * min(forward_velocity, self.max_forward_velocity) - torque_cost
-        terminated = self._has_fallen(sensors)
+        terminated = upright < self.min_upright or bool(np.count_nonzero(sensors[self._touch]))
         if terminated:
             reward += self.termination_reward
         if self.render_mode == "human":
