@@ -344,7 +344,7 @@ def parse_arguments() -> argparse.Namespace:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=1_000_000, help="environment steps per run")
     parser.add_argument(
-        "--hmp-steps", type=int, default=None, help="HMP's budget if it must differ from --steps (HMP updates every step)"
+        "--hmp-steps", type=int, default=None, help="HMP's budget if it must differ from --steps"
     )
     parser.add_argument("--algorithms", nargs="+", default=ALGORITHMS, choices=ALGORITHMS)
     parser.add_argument("--out", type=Path, default=Path("logs/hoof_compare"))
