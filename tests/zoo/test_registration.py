@@ -18,6 +18,7 @@ def test_hmp_variants_and_hoof_land_in_rl_zoos_tables():
         "sequence_length": 5,
         "n_action_samples": 10,
         "target_update_interval": 25,
+        "train_freq": 4,
         "retrace_lambda": 1.0,
         "epsilon": 0.1,
         "one_minus_gamma": 0.01,
