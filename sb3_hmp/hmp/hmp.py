@@ -11,6 +11,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.logger import HumanOutputFormat
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
@@ -324,7 +325,24 @@ class HMP(OffPolicyAlgorithm):
         if (reset_num_timesteps or self._last_obs is None) and self.replay_buffer is not None:
             # The envs restart, so half-squashed transitions from before would be glued to a new episode.
             self.replay_buffer.drop_unfinished_transitions()
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        setup = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        self._widen_stdout_keys()
+        return setup
+
+    def _log_keys(self) -> list[str]:
+        """:return: Every per-constraint and per-component key that ``train()`` and ``dump_logs()`` record."""
+        keys = [f"train/{kind}/{name}" for kind in ("lambda", "kl_over_epsilon") for name in self.constraint_names]
+        keys += [f"train/selector_activation/{name}" for name in self.actor.component_names()]
+        return keys + [f"rollout/selected_{name}" for name in self.actor.component_names()]
+
+    def _widen_stdout_keys(self) -> None:
+        # SB3's stdout table truncates keys to 36 characters and refuses two that agree once truncated, as
+        # train/kl_over_epsilon/3_discrete_gaussian/mean and .../std do; its error advises a larger max_length.
+        # The table indents a key by three spaces in place of its "train/" or "rollout/" tag.
+        longest = max(3 + len(key) - key.index("/") - 1 for key in self._log_keys())
+        for output_format in self.logger.output_formats:
+            if isinstance(output_format, HumanOutputFormat):
+                output_format.max_length = max(output_format.max_length, longest)
 
     def dump_logs(self) -> None:
         assert self._rollout_selection_counts is not None

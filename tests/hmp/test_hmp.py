@@ -162,6 +162,20 @@ def test_callbacks_progress_bar_and_logged_keys(tmp_path):
         assert key in header, key
 
 
+@pytest.mark.parametrize("components", ["NKCD", "random:12"])
+def test_stdout_table_prints_every_per_component_key_in_full(capsys, components):
+    # SB3's stdout table cuts keys at 36 characters and refuses two that agree once cut (.../3_discrete_gaussian/mean
+    # and .../std did): rl-zoo's default verbose=1 then stopped at the first log dump.
+    model = tiny_hmp(components=components, verbose=1)
+    model.set_logger(configure(None, ["stdout"]))
+    model.learn(300, log_interval=1)
+    table = capsys.readouterr().out
+    keys = model._log_keys()
+    assert any(len(key) > 36 for key in keys)
+    for key in keys:
+        assert f"   {key[key.index('/') + 1 :]} " in table, key
+
+
 def test_predict_shapes_and_bounds():
     env = make_vec_env("Pendulum-v1", n_envs=2)
     model = tiny_hmp(env)
