@@ -8,6 +8,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
 from sb3_hmp.zoo.hyperparams_file import evaluate_cli_hyperparams, find_entry, load_hyperparams_file, validate_hmp_entry
 from sb3_hmp.zoo.variants import apply_overrides, to_literal, variant_of, variants_file
 
@@ -24,15 +26,23 @@ def _known_options() -> argparse.ArgumentParser:
 
 def prepare_train_arguments(argv: list[str], variants: dict[str, dict[str, Any]]) -> list[str]:
     """
-    For ``--algo hmp`` or ``hmp_<variant>``: check the ``-conf`` entry of ``--env`` (merged with the variant and
-    ``-params``) and raise a ``ValueError`` naming the field before anything is built; for a variant, pass its overrides
-    to rl-zoo3 as ``-params``. Other algorithms go through unchanged.
+    Refuse ``-optimize`` for an algorithm without an Optuna sampler. For ``--algo hmp`` or ``hmp_<variant>``: check
+    the ``-conf`` entry of ``--env`` (merged with the variant and ``-params``) and raise a ``ValueError`` naming the
+    field before anything is built; for a variant, pass its overrides to rl-zoo3 as ``-params``. Other algorithms go
+    through unchanged.
 
     :param argv: Command-line arguments (without the program name).
     :param variants: Variant overrides by name.
     :return: The arguments to hand to ``rl_zoo3.train.train()``.
     """
     known, rest = _known_options().parse_known_args(argv)
+    optimize = "-optimize" in argv or "--optimize-hyperparameters" in argv  # a flag, left in the arguments
+    if optimize and known.algo not in HYPERPARAMS_SAMPLER:
+        # rl-zoo3 would look the sampler up only after building the environments, and fail with a bare KeyError.
+        raise ValueError(
+            f"-optimize: --algo {known.algo} has no Optuna sampler (HOOF tunes its hyperparameters online; optimize "
+            f"its base algorithm instead). Algorithms with one: {sorted(HYPERPARAMS_SAMPLER)}."
+        )
     variant = variant_of(known.algo)
     if known.algo != "hmp" and variant is None:
         return argv

@@ -41,3 +41,10 @@ def test_bad_params_are_checked_with_the_entry():
         prepare_train_arguments(["--algo", "hmp_nc2", *BASE, "-params", "batch_size:'8'"], VARIANTS)
     with pytest.raises(ValueError, match="unknown key 'sequence_len'"):
         prepare_train_arguments(["--algo", "hmp", *BASE, "-params", "sequence_len:3"], VARIANTS)
+
+
+def test_optimize_is_refused_up_front_for_an_algorithm_without_a_sampler():
+    with pytest.raises(ValueError, match=r"-optimize: --algo hoof_a2c has no Optuna sampler.*'a2c'"):
+        prepare_train_arguments(["--algo", "hoof_a2c", "--env", "Hopper-v5", "-optimize"], VARIANTS)
+    arguments = ["--algo", "a2c", "--env", "Hopper-v5", "--optimize-hyperparameters"]
+    assert prepare_train_arguments(arguments, VARIANTS) == arguments
