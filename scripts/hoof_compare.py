@@ -343,9 +343,7 @@ def parse_arguments() -> argparse.Namespace:
     parser.add_argument("--tasks", nargs="+", default=TASKS, help="Gymnasium ids")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=1_000_000, help="environment steps per run")
-    parser.add_argument(
-        "--hmp-steps", type=int, default=None, help="HMP's budget if it must differ from --steps"
-    )
+    parser.add_argument("--hmp-steps", type=int, default=None, help="HMP's budget if it must differ from --steps")
     parser.add_argument("--algorithms", nargs="+", default=ALGORITHMS, choices=ALGORITHMS)
     parser.add_argument("--out", type=Path, default=Path("logs/hoof_compare"))
     parser.add_argument("--plot-only", action="store_true", help="redraw table.md and figure6.png from results.json")

@@ -327,7 +327,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         :return: Observation, reward, terminated (fall), truncated (always False; the registered TimeLimit truncates),
             info with ``forward_velocity`` (m/s), ``torque_cost`` and ``base_height`` (m).
         """
-        # Each numpy call costs about 0.5 us, over half a percent of the physics step: hence few, fused ones.
+        # Right after the physics (cold caches) each numpy call costs about 1 % of the step: hence few, fused ones.
         model, data = self.model, self.data
         # The actuators hold the stance offset and the action scale (PDController.configure): ctrl is the action, and
         # MuJoCo clamps it to their [-1, 1] control range, so clipping here as well would only cost time (the observation
