@@ -276,6 +276,13 @@ class HMP(OffPolicyAlgorithm):
         self.duals = MPODuals(self.initial_temperature, self.initial_temperature, initial_multipliers).to(self.device)
         self.dual_optimizer = th.optim.Adam(self.duals.parameters(), lr=self.dual_learning_rate)
         self._rollout_selection_counts = np.zeros(self.actor.n_components)
+        components = self.actor.component_names()
+        self._log_keys = {
+            "lambda": [f"train/lambda/{name}" for name in self.constraint_names],
+            "kl_over_epsilon": [f"train/kl_over_epsilon/{name}" for name in self.constraint_names],
+            "selector_activation": [f"train/selector_activation/{name}" for name in components],
+            "selected": [f"rollout/selected_{name}" for name in components],
+        }
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor
@@ -329,17 +336,11 @@ class HMP(OffPolicyAlgorithm):
         self._widen_stdout_keys()
         return setup
 
-    def _log_keys(self) -> list[str]:
-        """:return: Every per-constraint and per-component key that ``train()`` and ``dump_logs()`` record."""
-        keys = [f"train/{kind}/{name}" for kind in ("lambda", "kl_over_epsilon") for name in self.constraint_names]
-        keys += [f"train/selector_activation/{name}" for name in self.actor.component_names()]
-        return keys + [f"rollout/selected_{name}" for name in self.actor.component_names()]
-
     def _widen_stdout_keys(self) -> None:
         # SB3's stdout table truncates keys to 36 characters and refuses two that agree once truncated, as
         # train/kl_over_epsilon/3_discrete_gaussian/mean and .../std do; its error advises a larger max_length.
         # The table indents a key by three spaces in place of its "train/" or "rollout/" tag.
-        longest = max(3 + len(key) - key.index("/") - 1 for key in self._log_keys())
+        longest = max(3 + len(key) - key.index("/") - 1 for keys in self._log_keys.values() for key in keys)
         for output_format in self.logger.output_formats:
             if isinstance(output_format, HumanOutputFormat):
                 output_format.max_length = max(output_format.max_length, longest)
@@ -348,8 +349,8 @@ class HMP(OffPolicyAlgorithm):
         assert self._rollout_selection_counts is not None
         total = self._rollout_selection_counts.sum()
         if total > 0:
-            for name, count in zip(self.actor.component_names(), self._rollout_selection_counts, strict=True):
-                self.logger.record(f"rollout/selected_{name}", count / total)
+            for key, count in zip(self._log_keys["selected"], self._rollout_selection_counts, strict=True):
+                self.logger.record(key, count / total)
         self._rollout_selection_counts[:] = 0
         super().dump_logs()
 
@@ -520,13 +521,13 @@ class HMP(OffPolicyAlgorithm):
             self.logger.record(f"train/{key}", float(means[key]))
         self.logger.record("train/q_min", float(th.stack(statistics["q_min"]).min()))
         self.logger.record("train/q_max", float(th.stack(statistics["q_max"]).max()))
-        for name, multiplier, kl_relative in zip(
-            self.constraint_names, means["multipliers"], means["kl_relative"], strict=True
+        for group, values in (
+            ("lambda", means["multipliers"]),
+            ("kl_over_epsilon", means["kl_relative"]),
+            ("selector_activation", means["selector_activation"]),
         ):
-            self.logger.record(f"train/lambda/{name}", float(multiplier))
-            self.logger.record(f"train/kl_over_epsilon/{name}", float(kl_relative))
-        for name, activation in zip(self.actor.component_names(), means["selector_activation"], strict=True):
-            self.logger.record(f"train/selector_activation/{name}", float(activation))
+            for key, value in zip(self._log_keys[group], values, strict=True):
+                self.logger.record(key, float(value))
 
     def learn(
         self: SelfHMP,
@@ -588,6 +589,7 @@ class HMP(OffPolicyAlgorithm):
             "duals",
             "dual_optimizer",
             "constraint_epsilons",
+            "_log_keys",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

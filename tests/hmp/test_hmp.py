@@ -170,7 +170,7 @@ def test_stdout_table_prints_every_per_component_key_in_full(capsys, components)
     model.set_logger(configure(None, ["stdout"]))
     model.learn(300, log_interval=1)
     table = capsys.readouterr().out
-    keys = model._log_keys()
+    keys = [key for group in model._log_keys.values() for key in group]
     assert any(len(key) > 36 for key in keys)
     for key in keys:
         assert f"   {key[key.index('/') + 1 :]} " in table, key
