@@ -125,6 +125,22 @@ def metaworld_pairs(n_steps: int) -> list[tuple[str, Callable[[], None], Callabl
     return [("metaworld reach-v3", raw, *wrapped_runners("sb3_hmp/metaworld-reach-v3", actions))]
 
 
+def table_row(name: str, seconds: np.ndarray, n_steps: int) -> str:
+    """
+    :param seconds: CPU seconds per round (rows) of the raw, our and the ``gym.make`` runner (columns).
+    :param n_steps: Steps per run.
+    :return: The markdown row: median rates, and overheads as medians of the per-round time ratios.
+    """
+    raw_rate, ours_rate, full_rate = n_steps / np.median(seconds, axis=0)
+    ours_overhead = seconds[:, 1] / seconds[:, 0] - 1.0
+    full_overhead = seconds[:, 2] / seconds[:, 0] - 1.0
+    quartiles = np.percentile(ours_overhead, [25, 75])
+    return (
+        f"| {name} | {raw_rate:,.0f} | {ours_rate:,.0f} | {np.median(ours_overhead):.1%} "
+        f"[{quartiles[0]:.1%}, {quartiles[1]:.1%}] | {full_rate:,.0f} | {np.median(full_overhead):.1%} |"
+    )
+
+
 FAMILIES = {"dmc": dmc_pairs, "anymal": anymal_pairs, "metaworld": metaworld_pairs}
 
 
@@ -155,15 +171,7 @@ def main() -> None:
                 order = range(len(runners)) if round_index % 2 == 0 else reversed(range(len(runners)))
                 for runner_index in order:
                     seconds[round_index, runner_index] = cpu_seconds(runners[runner_index])
-            raw_rate, ours_rate, full_rate = args.steps / np.median(seconds, axis=0)
-            ours_overhead = seconds[:, 1] / seconds[:, 0] - 1.0
-            full_overhead = seconds[:, 2] / seconds[:, 0] - 1.0
-            quartiles = np.percentile(ours_overhead, [25, 75])
-            print(
-                f"| {name} | {raw_rate:,.0f} | {ours_rate:,.0f} | {np.median(ours_overhead):.1%} "
-                f"[{quartiles[0]:.1%}, {quartiles[1]:.1%}] | {full_rate:,.0f} | {np.median(full_overhead):.1%} |",
-                flush=True,
-            )
+            print(table_row(name, seconds, args.steps), flush=True)
     print(
         "overhead = median over rounds of (wrapper time / raw time - 1); 'ours' is the env alone, 'gym.make' adds "
         "Gymnasium's OrderEnforcing and PassiveEnvChecker; targets: ours <= 10 %, ANYmal >= 5,000 steps/s"

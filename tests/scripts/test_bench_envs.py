@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,8 +25,16 @@ def test_ours_inside_stops_at_our_metaworld_wrapper_not_at_the_bare_sawyer_env()
     assert ours is not full and ours.unwrapped is full.unwrapped
 
 
-@pytest.mark.timeout(300)
-def test_anymal_row_reports_consistent_rates():
+def test_table_row_pairs_each_round_and_takes_medians():
+    # Rounds of 1000 steps; round 3 ran on a machine twice as slow for everyone, which paired ratios cancel.
+    seconds = np.array([[0.10, 0.11, 0.12], [0.10, 0.12, 0.13], [0.20, 0.22, 0.24], [0.10, 0.14, 0.11]])
+    row = bench_envs.table_row("demo", seconds, 1000)
+    # Median times 0.10, 0.13, 0.125 s; per-round overheads 10 %, 20 %, 10 %, 40 % (median 15 %, quartiles 10 %, 25 %);
+    # with gym.make 20 %, 30 %, 20 %, 10 % (median 20 %), although its median time is below ours.
+    assert row == "| demo | 10,000 | 7,692 | 15.0% [10.0%, 25.0%] | 8,000 | 20.0% |"
+
+
+def test_anymal_row_reports_positive_rates():
     result = subprocess.run(
         [sys.executable, "scripts/bench_envs.py", "--families", "anymal", "--rounds", "2", "--steps", "500"],
         cwd=ROOT,
@@ -36,8 +45,6 @@ def test_anymal_row_reports_consistent_rates():
     )
     row = next(line for line in result.stdout.splitlines() if line.startswith("| anymal walk"))
     cells = [cell.strip() for cell in row.strip("|").split("|")]
-    raw_rate, ours_rate = (float(cell.replace(",", "")) for cell in cells[1:3])
-    overhead_percent = float(re.match(r"-?[\d.]+", cells[3]).group())
-    assert raw_rate > 0 and ours_rate > 0
-    # With two rounds the median of per-round ratios is their mean; it must lie near the ratio of the median rates.
-    assert overhead_percent == pytest.approx(100 * (raw_rate / ours_rate - 1), abs=15)
+    raw_rate, ours_rate, full_rate = (float(cells[index].replace(",", "")) for index in (1, 2, 4))
+    assert min(raw_rate, ours_rate, full_rate) > 0
+    assert re.fullmatch(r"-?[\d.]+% \[-?[\d.]+%, -?[\d.]+%\]", cells[3])
