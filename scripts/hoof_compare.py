@@ -367,16 +367,21 @@ def main() -> None:
     hmp_class = import_hmp() if "hmp" in arguments.algorithms else None
     results_path = arguments.out / "results.json"
     failures: list[str] = []
+    if arguments.plot_only and not results_path.exists():
+        raise SystemExit(f"[hoof_compare] --plot-only: no {results_path}; run the comparison first (without --plot-only).")
+    earlier: list[dict[str, Any]] = json.loads(results_path.read_text()) if results_path.exists() else []
     planned = {(a, t, s) for a in arguments.algorithms for t in arguments.tasks for s in arguments.seeds}
-    # Keep earlier runs of the same budget (e.g. HMP added later with --algorithms hmp).
-    records: list[dict[str, Any]] = [
-        record
-        for record in (json.loads(results_path.read_text()) if results_path.exists() else [])
-        if record["steps"] in (arguments.steps, arguments.hmp_steps)
-        and (record["algorithm"], record["task"], record["seed"]) not in planned
-    ]
-    if arguments.plot_only:
-        records = json.loads(results_path.read_text())
+    # Keep earlier runs of the same budget (e.g. HMP added later with --algorithms hmp); --plot-only keeps them all.
+    records = (
+        earlier
+        if arguments.plot_only
+        else [
+            record
+            for record in earlier
+            if record["steps"] in (arguments.steps, arguments.hmp_steps)
+            and (record["algorithm"], record["task"], record["seed"]) not in planned
+        ]
+    )
     for task in [] if arguments.plot_only else arguments.tasks:
         for seed in arguments.seeds:
             for algorithm in arguments.algorithms:
