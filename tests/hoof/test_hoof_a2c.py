@@ -106,7 +106,7 @@ def test_beats_a2c_with_a_bad_fixed_learning_rate():
 def test_beats_a2c_with_a_too_small_learning_rate_over_seeds():
     # Not a too-large rate: with TF-style RMSProp (accumulator starting at 1) even lr 1.0 learns CartPole somewhat
     # (seed 2: about 58 against HOOF's 62 at 30k steps), so it makes no reliable "bad" baseline.
-    for seed in (0, 2):
+    for seed in (0, 1, 2):
         returns = {}
         for name in ("hoof", "a2c"):
             env = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
