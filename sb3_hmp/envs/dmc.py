@@ -172,8 +172,9 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self.render_width = render_width
         self.render_height = render_height
         self.camera_id = camera_id
-        self._env = self._load(seed=None)
+        self._load(seed=None)
         self._needs_reset = True
+        self._elapsed_steps = 0
 
         spec = self._env.action_spec()
         minimum = np.broadcast_to(np.asarray(spec.minimum, dtype=np.float64), spec.shape)
@@ -182,6 +183,9 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._action_center = np.where(bounded, (maximum + minimum) / 2.0, 0.0)
         self._action_half_range = np.where(bounded, (maximum - minimum) / 2.0, 1.0)
         self._rescale_actions = not (np.all(self._action_center == 0.0) and np.all(self._action_half_range == 1.0))
+        # Clipping bounds of the action's own dtype: numpy resolves mixed or Python-scalar operands more slowly.
+        self._action_low = np.full(spec.shape, -1.0, dtype=np.float32)
+        self._action_high = np.full(spec.shape, 1.0, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=spec.shape, dtype=np.float32)
 
         observation_spec = self._env.observation_spec()
@@ -191,13 +195,17 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         control_timestep = self._env.control_timestep() * action_repeat
         self.metadata = {**self.metadata, "render_fps": round(1.0 / control_timestep)}
 
-    def _load(self, seed: int | None) -> Any:
-        return self._suite.load(
+    def _load(self, seed: int | None) -> None:
+        self._env = self._suite.load(
             self.domain,
             self.task,
             task_kwargs={**self._task_kwargs, "random": seed},
             environment_kwargs=self._environment_kwargs,
         )
+        # step() runs the control loop of dm_control's Environment.step itself (see there), on these.
+        self._dm_task, self._physics = self._env.task, self._env.physics
+        self._n_sub_steps = round(self._env.control_timestep() / self._physics.timestep())
+        self._step_limit = self._env._step_limit  # private, but the only record of the task's time limit
 
     @property
     def dm_env(self) -> Any:
@@ -221,9 +229,10 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """
         super().reset(seed=seed)
         if seed is not None:
-            self._env = self._load(seed=seed)
+            self._load(seed=seed)
         time_step = self._env.reset()
         self._needs_reset = False
+        self._elapsed_steps = 0
         return self._flatten(time_step.observation), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -236,24 +245,32 @@ class DMCEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if self._needs_reset:
             raise RuntimeError("The episode has ended (or never started): call reset() before step().")
         # Rewards read the (clipped) control, so MuJoCo's own clamping is not enough; two ufuncs cost less than np.clip.
-        control = np.minimum(np.maximum(action, -1.0), 1.0)
+        control = np.minimum(np.maximum(action, self._action_low), self._action_high)
         if self._rescale_actions:
             control = control * self._action_half_range + self._action_center
-        time_step = self._env.step(control)
-        reward = time_step.reward
-        last = time_step.last()
-        for _ in range(1, self.action_repeat):
-            if last:
-                break
-            time_step = self._env.step(control)
-            reward += time_step.reward
-            last = time_step.last()
+        # The loop of dm_control's Environment.step, without its TimeStep per control step: that bookkeeping was a
+        # third of this wrapper's cost on fast tasks such as cheetah, and with action_repeat the observations of the
+        # skipped steps are not built. A test steps the two side by side through whole episodes.
+        dm_task, physics = self._dm_task, self._physics
+        reward = 0.0
         terminated = truncated = False
-        if last:
-            self._needs_reset = True
-            terminated = time_step.discount == 0.0
-            truncated = not terminated
-        return self._flatten(time_step.observation), float(reward), terminated, truncated, {}
+        for _ in range(self.action_repeat):
+            dm_task.before_step(control, physics)
+            physics.step(self._n_sub_steps)
+            dm_task.after_step(physics)
+            reward += dm_task.get_reward(physics)
+            self._elapsed_steps += 1
+            if self._elapsed_steps >= self._step_limit:
+                truncated = True
+                break
+            discount = dm_task.get_termination(physics)
+            if discount is not None:
+                # dm_control ends an episode with discount 0 when the task failed, and 1 when it may go on.
+                terminated = discount == 0.0
+                truncated = not terminated
+                break
+        self._needs_reset = terminated or truncated
+        return self._flatten(dm_task.get_observation(physics)), float(reward), terminated, truncated, {}
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         """

@@ -110,6 +110,47 @@ def test_time_limit_is_truncation_and_action_repeat_sums_rewards():
         env.step(np.zeros(1, dtype=np.float32))
 
 
+@pytest.mark.parametrize("action_repeat", [1, 4])
+def test_whole_episodes_equal_dm_control_up_to_the_truncating_step(action_repeat):
+    # step() runs dm_control's control loop itself: the default 1000-step limit must end both at the same step.
+    env = DMCEnv("cartpole", "swingup", action_repeat=action_repeat)
+    reference = reference_env("cartpole", "swingup", 11)
+    env.reset(seed=11)
+    reference.reset()
+    actions = np.random.default_rng(1).uniform(-1.5, 1.5, size=(1000, 1)).astype(np.float32)
+    reference_last = None
+    for step, action in enumerate(actions, start=1):
+        observation, reward, terminated, truncated, _ = env.step(action)
+        expected = 0.0
+        for _ in range(action_repeat):
+            reference_step = reference.step(np.clip(action.astype(np.float64), -1.0, 1.0))
+            expected += reference_step.reward
+            if reference_step.last():
+                reference_last = step
+                break
+        assert reward == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        np.testing.assert_array_equal(observation, reference_step.observation["observations"].astype(np.float32))
+        assert not terminated
+        assert truncated == (reference_last == step)
+        if truncated:
+            break
+    assert reference_last == step == -(-1000 // action_repeat)
+
+
+def test_task_failure_terminates_as_dm_control_discounts_it_to_zero():
+    env = DMCEnv("lqr", "lqr_2_1")
+    reference = reference_env("lqr", "lqr_2_1", 0)
+    env.reset(seed=0)
+    reference.reset()
+    for dm_env in (env.dm_env, reference):
+        dm_env.task._TERMINAL_TOL = np.inf  # LQR ends an episode once the state norm falls below this tolerance
+    _, reward, terminated, truncated, _ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    reference_step = reference.step(np.zeros(env.action_space.shape))
+    assert reference_step.last() and reference_step.discount == 0.0
+    assert terminated and not truncated
+    assert reward == reference_step.reward
+
+
 def rollout(env, seed, n_steps=30):
     observations, rewards = [env.reset(seed=seed)[0]], []
     actions = np.random.default_rng(123).uniform(-1, 1, size=(n_steps, *env.action_space.shape)).astype(np.float32)
