@@ -1,5 +1,6 @@
 """ANYmal C locomotion with joint PD position targets, in MuJoCo."""
 
+import math
 import os
 from typing import Any
 
@@ -29,9 +30,8 @@ JOINT_VELOCITY_SCALE = 0.05
 
 OBSERVATION_SIZE = 3 + 3 + 3 + 12 + 12 + 12
 
-# The sensor observation is [base velocity, base angular velocity, world z axis in the base frame, q, dq] (all from
-# sensors) followed by the last action;
-# subtracting the offset and scaling turns it into the documented observation (gravity = -z axis).
+# The observed sensors are, in order, base velocity, base angular velocity, world z axis in the base frame, q, dq and the
+# last action (clipped); subtracting the offset and scaling turns them into the documented observation (gravity = -z).
 _OBSERVATION_OFFSET = np.concatenate([np.zeros(9), DEFAULT_JOINT_ANGLES, np.zeros(24)]).astype(np.float32)
 _OBSERVATION_SCALE = np.concatenate(
     [
@@ -43,8 +43,6 @@ _OBSERVATION_SCALE = np.concatenate(
         np.ones(12),
     ]
 ).astype(np.float32)
-
-_OBSERVATION_UPPER = np.concatenate([np.full(33, np.inf), np.ones(12)]).astype(np.float32)
 
 _TERMINAL_BODIES = ("base", "LF_THIGH", "RF_THIGH", "LH_THIGH", "RH_THIGH")
 _PREFIX = "sb3_hmp_"
@@ -193,23 +191,25 @@ class AnymalEnv(MujocoEnv, EzPickle):
             camera_name=TRACKING_CAMERA,
         )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(len(JOINT_NAMES),), dtype=np.float32)
-        self._last_action = np.zeros(len(JOINT_NAMES), dtype=np.float32)
 
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
         # Called by MujocoEnv.__init__; edits the model before MujocoEnv reads its timestep.
         spec = mujoco.MjSpec.from_file(self.fullpath)
         unedited = spec.compile()
         self._check_model(unedited)
+        actuator_ids = self._joint_actuators(unedited)
         self._add_camera(spec)
-        self._add_sensors(spec, unedited)
-        model = spec.compile()
+        self._add_sensors(spec, unedited, actuator_ids)
+        model = spec.compile()  # adds no actuators, so actuator_ids stay valid
         model.opt.timestep = self._physics_dt
         model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
-        self._index_model(model)
-        self.controller.configure(model, self.actuator_ids, DEFAULT_JOINT_ANGLES)
-        return model, mujoco.MjData(model)
+        self.actuator_ids = actuator_ids
+        self.controller.configure(model, actuator_ids, DEFAULT_JOINT_ANGLES)
+        data = mujoco.MjData(model)
+        self._index_data(model, data)
+        return model, data
 
     def _check_model(self, model: mujoco.MjModel) -> None:
         joints = {model.joint(joint_id).name for joint_id in range(model.njnt)}
@@ -233,24 +233,41 @@ class AnymalEnv(MujocoEnv, EzPickle):
         camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
         camera.alt.xyaxes = [1.0, 0.0, 0.0, 0.0, 0.25, 1.0]
 
+    def _joint_actuators(self, model: mujoco.MjModel) -> np.ndarray:
+        actuator_ids = []
+        for name in JOINT_NAMES:
+            driving = np.flatnonzero(model.actuator_trnid[:, 0] == model.joint(name).id)
+            if len(driving) != 1:
+                raise ValueError(f"The model at model_path={self.fullpath!r} needs exactly one actuator on joint {name}.")
+            actuator_ids.append(int(driving[0]))
+        return np.array(actuator_ids)
+
     @staticmethod
-    def _add_sensors(spec: mujoco.MjSpec, model: mujoco.MjModel) -> None:
-        # Sensors let MuJoCo compute the base state and ground contacts in C; reading them costs a few
-        # microseconds, where the same in numpy (or a loop over data.contact) would cost a third of the physics.
+    def _add_sensors(spec: mujoco.MjSpec, model: mujoco.MjModel, actuator_ids: np.ndarray) -> None:
+        # Sensors let MuJoCo compute the base state, torques and ground contacts in C, laid out in two contiguous blocks
+        # that step() reads at once: the observation, then the scalars of reward and termination. The few sensors both
+        # blocks need are duplicated; computing them twice in C costs less than another read in Python.
         spec.body("base").add_site(name=_PREFIX + "imu", group=_HIDDEN_GROUP)
         site, xbody = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_XBODY
-        spec.add_sensor(
-            name=_PREFIX + "linvel", type=mujoco.mjtSensor.mjSENS_VELOCIMETER, objtype=site, objname=_PREFIX + "imu"
-        )
+
+        def add_base_velocity(name: str) -> None:
+            spec.add_sensor(
+                name=_PREFIX + name, type=mujoco.mjtSensor.mjSENS_VELOCIMETER, objtype=site, objname=_PREFIX + "imu"
+            )
+
+        def add_up_axis(name: str) -> None:  # the world z axis in the base frame; its z is the base up axis' world z
+            spec.add_sensor(
+                name=_PREFIX + name,
+                type=mujoco.mjtSensor.mjSENS_FRAMEZAXIS,
+                objtype=xbody,
+                objname="world",
+                reftype=xbody,
+                refname="base",
+            )
+
+        add_base_velocity("linvel")
         spec.add_sensor(name=_PREFIX + "angvel", type=mujoco.mjtSensor.mjSENS_GYRO, objtype=site, objname=_PREFIX + "imu")
-        spec.add_sensor(
-            name=_PREFIX + "up",
-            type=mujoco.mjtSensor.mjSENS_FRAMEZAXIS,
-            objtype=xbody,
-            objname="world",
-            reftype=xbody,
-            refname="base",
-        )
+        add_up_axis("up")
         for sensor_type in (mujoco.mjtSensor.mjSENS_JOINTPOS, mujoco.mjtSensor.mjSENS_JOINTVEL):
             for joint in JOINT_NAMES:
                 spec.add_sensor(
@@ -259,6 +276,29 @@ class AnymalEnv(MujocoEnv, EzPickle):
                     objtype=mujoco.mjtObj.mjOBJ_JOINT,
                     objname=joint,
                 )
+        # No sensor reads ctrl, so step() writes the action into this user sensor, which MuJoCo leaves alone but for
+        # clipping it to the cutoff at the next position stage.
+        spec.add_sensor(
+            name=_PREFIX + "last_action",
+            type=mujoco.mjtSensor.mjSENS_USER,
+            dim=len(JOINT_NAMES),
+            cutoff=1.0,
+            needstage=mujoco.mjtStage.mjSTAGE_POS,
+            datatype=mujoco.mjtDataType.mjDATATYPE_REAL,
+        )
+
+        add_base_velocity("forward_velocity")
+        add_up_axis("upright")
+        spec.add_sensor(name=_PREFIX + "base_position", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=xbody, objname="base")
+        for joint, actuator_id in zip(JOINT_NAMES, actuator_ids, strict=True):
+            actuator = spec.actuators[actuator_id]
+            actuator.name = actuator.name or f"{_PREFIX}{joint}"
+            spec.add_sensor(
+                name=f"{_PREFIX}{joint}_torque",
+                type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+                objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
+                objname=actuator.name,
+            )
         # A touch sensor per collision geom of the base and thighs, on a site of the geom's shape, slightly larger.
         touch_count = 0
         for body_name in _TERMINAL_BODIES:
@@ -282,27 +322,24 @@ class AnymalEnv(MujocoEnv, EzPickle):
                 spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=site, objname=name)
                 touch_count += 1
 
-    def _index_model(self, model: mujoco.MjModel) -> None:
-        joint_ids = np.array([model.joint(name).id for name in JOINT_NAMES])
-        actuator_ids = []
-        for joint_id, name in zip(joint_ids, JOINT_NAMES, strict=True):
-            driving = np.flatnonzero(model.actuator_trnid[:, 0] == joint_id)
-            if len(driving) != 1:
-                raise ValueError(f"The model at model_path={self.fullpath!r} needs exactly one actuator on joint {name}.")
-            actuator_ids.append(int(driving[0]))
-        self.actuator_ids = np.array(actuator_ids)
-        self._actuator_ids = _index_or_slice(self.actuator_ids)
+    def _index_data(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        # Views into data, made once: each access to an MjData attribute builds a new numpy array (about 0.5 us).
+        joint_ids = [model.joint(name).id for name in JOINT_NAMES]
         self._joint_qpos = _index_or_slice(model.jnt_qposadr[joint_ids])
         root_joint = model.body_jntadr[model.body("base").id]
         self._base_height_qpos = int(model.jnt_qposadr[root_joint]) + 2
-        state = int(model.sensor(_PREFIX + "linvel").adr[0])
-        self._state_sensors = slice(state, state + 9 + 2 * len(JOINT_NAMES))
-        self._scalar_sensors = np.array([state, state + 8])  # forward velocity, z component of the base's up axis
-        touch_ids = [
-            sensor_id for sensor_id in range(model.nsensor) if model.sensor(sensor_id).name.startswith(_PREFIX + "touch")
-        ]
-        touch = model.sensor_adr[touch_ids]
-        self._touch = slice(int(touch[0]), int(touch[-1]) + 1) if len(touch) else slice(0, 0)
+        self._ctrl = data.ctrl
+        self._actuator_index = _index_or_slice(self.actuator_ids)
+        observed = int(model.sensor(_PREFIX + "linvel").adr[0])
+        self._observed_sensors = data.sensordata[observed : observed + OBSERVATION_SIZE]
+        self._last_action_sensor = self._observed_sensors[-len(JOINT_NAMES) :]
+        scalars = int(model.sensor(_PREFIX + "forward_velocity").adr[0])
+        self._scalar_sensors = data.sensordata[scalars:]
+        # Indices into the scalar block, in the order _add_sensors adds its sensors: velocity (x: forward), up axis
+        # (z: upright), base position (z: height), torques, touches.
+        self._upright_index, self._height_index = 5, 8
+        self._torques = slice(9, 9 + len(JOINT_NAMES))
+        self._touches = slice(9 + len(JOINT_NAMES), None)
 
     @property
     def default_joint_angles(self) -> np.ndarray:
@@ -310,12 +347,8 @@ class AnymalEnv(MujocoEnv, EzPickle):
         return DEFAULT_JOINT_ANGLES.copy()
 
     def _observation(self) -> np.ndarray:
-        observation = np.concatenate((self.data.sensordata[self._state_sensors], self._last_action), dtype=np.float32)
-        observation -= _OBSERVATION_OFFSET
+        observation = np.subtract(self._observed_sensors, _OBSERVATION_OFFSET, dtype=np.float32)
         observation *= _OBSERVATION_SCALE
-        # Clips the last action to [-1, 1] (the other bounds are infinite): two in-place ufuncs cost less than np.clip.
-        np.minimum(observation, _OBSERVATION_UPPER, out=observation)
-        np.maximum(observation, -_OBSERVATION_UPPER, out=observation)
         return observation
 
     # MujocoEnv annotates float64 observations and rewards; ours are float32 arrays and Python floats.
@@ -330,9 +363,9 @@ class AnymalEnv(MujocoEnv, EzPickle):
         # Right after the physics (cold caches) each numpy call costs about 1 % of the step: hence few, fused ones.
         model, data = self.model, self.data
         # The actuators hold the stance offset and the action scale (PDController.configure): ctrl is the action, and
-        # MuJoCo clamps it to their [-1, 1] control range, so clipping here as well would only cost time (the observation
-        # clips its copy of the action).
-        data.ctrl[self._actuator_ids] = action
+        # MuJoCo clamps it to their [-1, 1] control range, as the last-action sensor's cutoff clamps the observed copy.
+        self._ctrl[self._actuator_index] = action
+        self._last_action_sensor[:] = action
         # The same substeps as mj_step(nstep=frame_skip), with the first step's halves moved: its first half (mj_step1)
         # ran at the end of the previous step, so the position and velocity stages (and the sensors read below) are
         # computed for the state being observed rather than for the one a substep before.
@@ -340,22 +373,17 @@ class AnymalEnv(MujocoEnv, EzPickle):
         if self.frame_skip > 1:
             mujoco.mj_step(model, data, nstep=self.frame_skip - 1)
         mujoco.mj_step1(model, data)
-        self._last_action = action
-        sensors = data.sensordata
-        forward_velocity, upright = sensors[self._scalar_sensors].tolist()
-        torques = data.actuator_force
-        torque_cost = self.torque_cost_weight * float(torques @ torques)
+        # Python floats from one tolist() cost less than numpy indexing and reductions on these short arrays.
+        scalars = self._scalar_sensors.tolist()
+        forward_velocity = scalars[0]
+        torque_cost = self.torque_cost_weight * math.hypot(*scalars[self._torques]) ** 2
         reward = self.forward_reward_weight * min(forward_velocity, self.max_forward_velocity) - torque_cost
-        terminated = upright < self.min_upright or bool(np.count_nonzero(sensors[self._touch]))
+        terminated = scalars[self._upright_index] < self.min_upright or any(scalars[self._touches])
         if terminated:
             reward += self.termination_reward
         if self.render_mode == "human":
             self.render()
-        info = {
-            "forward_velocity": forward_velocity,
-            "torque_cost": torque_cost,
-            "base_height": float(data.qpos[self._base_height_qpos]),
-        }
+        info = {"forward_velocity": forward_velocity, "torque_cost": torque_cost, "base_height": scalars[self._height_index]}
         return self._observation(), reward, terminated, False, info
 
     def reset_model(self) -> np.ndarray:
@@ -369,6 +397,6 @@ class AnymalEnv(MujocoEnv, EzPickle):
         noise = self.np_random.uniform(-self.reset_noise_scale, self.reset_noise_scale, size=len(JOINT_NAMES))
         qpos[self._joint_qpos] = DEFAULT_JOINT_ANGLES + noise
         self.set_state(qpos, np.zeros_like(self.init_qvel))
-        self.data.ctrl[self._actuator_ids] = 0.0
-        self._last_action = np.zeros(len(JOINT_NAMES), dtype=np.float32)
+        self._ctrl[self._actuator_index] = 0.0
+        self._last_action_sensor[:] = 0.0
         return self._observation()
