@@ -26,7 +26,7 @@ def test_ours_inside_stops_at_our_metaworld_wrapper_not_at_the_bare_sawyer_env()
 
 
 def test_table_row_pairs_each_round_and_takes_medians():
-    # Rounds of 1000 steps; round 3 ran on a machine twice as slow for everyone, which paired ratios cancel.
+    # Rounds of 1000 steps per runner; round 3 ran on a machine twice as slow for everyone, which paired ratios cancel.
     seconds = np.array([[0.10, 0.11, 0.12], [0.10, 0.12, 0.13], [0.20, 0.22, 0.24], [0.10, 0.14, 0.11]])
     row = bench_envs.table_row("demo", seconds, 1000)
     # Median times 0.10, 0.13, 0.125 s; per-round overheads 10 %, 20 %, 10 %, 40 % (median 15 %, quartiles 10 %, 25 %);
@@ -34,9 +34,21 @@ def test_table_row_pairs_each_round_and_takes_medians():
     assert row == "| demo | 10,000 | 7,692 | 15.0% [10.0%, 25.0%] | 8,000 | 20.0% |"
 
 
+def test_continuing_runner_resumes_its_episode_and_resets_on_ends_and_every_episode_length():
+    taken, resets = [], []
+    run = bench_envs.continuing_runner(lambda index: taken.append(index) or index == 7, lambda: resets.append(len(taken)))
+    run(5)
+    run(5)  # resumes at action 5; the episode ends after action 7
+    assert taken == list(range(10)) and resets == [0, 8]
+    run(bench_envs.EPISODE)  # after action EPISODE - 1 the actions start over with a reset, and 7 ends again
+    episode = bench_envs.EPISODE
+    assert taken == list(range(episode)) + list(range(10))
+    assert resets == [0, 8, episode, episode + 8]
+
+
 def test_anymal_row_reports_positive_rates():
     result = subprocess.run(
-        [sys.executable, "scripts/bench_envs.py", "--families", "anymal", "--rounds", "2", "--steps", "500"],
+        [sys.executable, "scripts/bench_envs.py", "--families", "anymal", "--rounds", "4", "--steps", "20"],
         cwd=ROOT,
         capture_output=True,
         text=True,
