@@ -1,5 +1,6 @@
 import pickle
 import shutil
+import sys
 import warnings
 import xml.etree.ElementTree as ElementTree
 
@@ -106,6 +107,45 @@ def test_actions_outside_the_bounds_act_and_observe_as_clipped():
         np.testing.assert_allclose(wide_step[0], clipped_step[0], rtol=1e-6, atol=1e-6)
         assert wide_step[1] == pytest.approx(clipped_step[1], rel=1e-9)
         np.testing.assert_allclose(wide_step[0][-12:], np.clip(action, -1.0, 1.0), rtol=1e-6)
+
+
+def test_numba_kernels_and_numpy_give_the_same_steps_through_a_fall():
+    pytest.importorskip("numba")
+    # Weak gains: the robot sags and falls, so touches and the termination reward are exercised too.
+    compiled, plain = AnymalEnv(kp=10.0, use_numba=True), AnymalEnv(kp=10.0, use_numba=False)
+    assert compiled._compiled_step is not None and plain._compiled_step is None
+    np.testing.assert_array_equal(compiled.reset(seed=2)[0], plain.reset(seed=2)[0])
+    actions = np.random.default_rng(4).uniform(-2.0, 2.0, size=(200, 12))  # float64, half of them out of bounds
+    steps = 0
+    for action in actions:
+        steps += 1
+        (observation, reward, terminated, _, info), expected = compiled.step(action), plain.step(action.tolist())
+        np.testing.assert_array_equal(observation, expected[0])
+        assert observation.dtype == np.float32
+        assert terminated == expected[2]
+        assert reward == pytest.approx(expected[1], rel=1e-12, abs=1e-15)
+        assert info == pytest.approx(expected[4], rel=1e-12, abs=1e-15)
+        if terminated:
+            break
+    assert terminated and steps > 1, "the weak robot must stand a moment, then fall within the rollout"
+
+
+@pytest.mark.parametrize("use_numba", [True, False])
+def test_action_of_the_wrong_length_is_refused(use_numba):
+    if use_numba:
+        pytest.importorskip("numba")
+    env = AnymalEnv(use_numba=use_numba)
+    env.reset(seed=0)
+    env.step(np.zeros((1, 12), dtype=np.float32))  # a batch of one, as some callers pass it
+    for length in (11, 13):
+        with pytest.raises(ValueError):
+            env.step(np.zeros(length, dtype=np.float32))
+
+
+def test_use_numba_without_numba_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "numba", None)  # makes `import numba` fail
+    with pytest.raises(ImportError, match=r"sb3_hmp\[numba\]"):
+        AnymalEnv(use_numba=True)
 
 
 def test_pd_controller_closed_form():
@@ -307,6 +347,7 @@ def test_model_lacking_anymal_joints_is_rejected(tmp_path):
         ({"min_upright": 1.5}, "min_upright"),
         ({"max_forward_velocity": -1.0}, "max_forward_velocity"),
         ({"reset_noise_scale": -0.1}, "reset_noise_scale"),
+        ({"use_numba": "yes"}, "use_numba"),
     ],
 )
 def test_bad_arguments_raise_errors_naming_the_field(kwargs, field):

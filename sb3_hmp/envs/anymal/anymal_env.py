@@ -1,7 +1,10 @@
 """ANYmal C locomotion with joint PD position targets, in MuJoCo."""
 
+import importlib
+import importlib.util
 import math
 import os
+from types import ModuleType
 from typing import Any
 
 import mujoco
@@ -13,6 +16,7 @@ from gymnasium.utils import EzPickle
 from sb3_hmp.envs.anymal.model_path import resolve_model_path
 from sb3_hmp.envs.anymal.pd_controller import PDController
 from sb3_hmp.envs.headless import default_to_headless_rendering
+from sb3_hmp.envs.optional_dependency import import_optional
 
 JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{joint}" for leg in ("LF", "RF", "LH", "RH") for joint in ("HAA", "HFE", "KFE"))
 """Joint order of actions and observations (ANYbotics' order)."""
@@ -69,6 +73,17 @@ def _index_or_slice(indices: np.ndarray) -> slice | np.ndarray:
     return indices
 
 
+def _compiled_step_kernels(use_numba: bool | None) -> ModuleType | None:
+    if use_numba is None:
+        use_numba = importlib.util.find_spec("numba") is not None
+    elif not isinstance(use_numba, bool):
+        raise ValueError(f"use_numba must be True, False or None, got {use_numba!r}.")
+    if not use_numba:
+        return None
+    import_optional("numba", extra="numba")
+    return importlib.import_module("sb3_hmp.envs.anymal.compiled_step")
+
+
 class AnymalEnv(MujocoEnv, EzPickle):
     """
     ANYmal C on flat ground, rewarded for forward speed.
@@ -104,6 +119,9 @@ class AnymalEnv(MujocoEnv, EzPickle):
     :param render_mode: ``None``, ``"human"``, ``"rgb_array"`` or ``"depth_array"``.
     :param width: Width in pixels of rendered frames.
     :param height: Height in pixels of rendered frames.
+    :param use_numba: Whether the arithmetic around each physics step runs as numba kernels
+        (:mod:`sb3_hmp.envs.anymal.compiled_step`, extra ``numba``) instead of numpy: about 4 % of a step faster,
+        with bitwise-equal observations. ``None`` uses numba when it is installed.
     """
 
     # An instance attribute in gymnasium.Env (render_fps depends on the control step), hence no ClassVar.
@@ -129,6 +147,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 480,
+        use_numba: bool | None = None,
     ) -> None:
         EzPickle.__init__(
             self,
@@ -150,6 +169,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
             render_mode,
             width,
             height,
+            use_numba,
         )
         if task not in MAX_FORWARD_VELOCITY:
             raise ValueError(f"Unknown ANYmal task={task!r}; choose one of {sorted(MAX_FORWARD_VELOCITY)}.")
@@ -164,6 +184,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
             raise ValueError(f"min_upright must lie in [-1, 1), got {min_upright!r}.")
         if max_forward_velocity is not None and not max_forward_velocity > 0:
             raise ValueError(f"max_forward_velocity must be positive or None, got {max_forward_velocity!r}.")
+        self._compiled_step = _compiled_step_kernels(use_numba)
         self.controller = PDController(kp=kp, kd=kd, torque_limit=torque_limit, action_scale=action_scale)
         resolved_model_path = resolve_model_path(model_path)
         default_to_headless_rendering()
@@ -330,16 +351,19 @@ class AnymalEnv(MujocoEnv, EzPickle):
         self._base_height_qpos = int(model.jnt_qposadr[root_joint]) + 2
         self._ctrl = data.ctrl
         self._actuator_index = _index_or_slice(self.actuator_ids)
-        observed = int(model.sensor(_PREFIX + "linvel").adr[0])
-        self._observed_sensors = data.sensordata[observed : observed + OBSERVATION_SIZE]
+        self._sensordata = data.sensordata
+        self._observed_start = int(model.sensor(_PREFIX + "linvel").adr[0])
+        self._observed_sensors = data.sensordata[self._observed_start : self._observed_start + OBSERVATION_SIZE]
         self._last_action_sensor = self._observed_sensors[-len(JOINT_NAMES) :]
-        scalars = int(model.sensor(_PREFIX + "forward_velocity").adr[0])
-        self._scalar_sensors = data.sensordata[scalars:]
+        self._last_action_sensor_start = self._observed_start + OBSERVATION_SIZE - len(JOINT_NAMES)
+        self._scalars_start = int(model.sensor(_PREFIX + "forward_velocity").adr[0])
+        self._scalar_sensors = data.sensordata[self._scalars_start :]
         # Indices into the scalar block, in the order _add_sensors adds its sensors: velocity (x: forward), up axis
         # (z: upright), base position (z: height), torques, touches.
         self._upright_index, self._height_index = 5, 8
         self._torques = slice(9, 9 + len(JOINT_NAMES))
         self._touches = slice(9 + len(JOINT_NAMES), None)
+        self._n_touches = len(self._scalar_sensors) - self._torques.stop
 
     @property
     def default_joint_angles(self) -> np.ndarray:
@@ -360,12 +384,24 @@ class AnymalEnv(MujocoEnv, EzPickle):
         :return: Observation, reward, terminated (fall), truncated (always False; the registered TimeLimit truncates),
             info with ``forward_velocity`` (m/s), ``torque_cost`` and ``base_height`` (m).
         """
-        # Right after the physics (cold caches) each numpy call costs about 1 % of the step: hence few, fused ones.
+        # Right after the physics (cold caches) each numpy call costs about 1 % of the step: hence few, fused ones, or
+        # numba kernels (compiled_step) that do the same in one call each.
         model, data = self.model, self.data
+        compiled = self._compiled_step
         # The actuators hold the stance offset and the action scale (PDController.configure): ctrl is the action, and
         # MuJoCo clamps it to their [-1, 1] control range, as the last-action sensor's cutoff clamps the observed copy.
-        self._ctrl[self._actuator_index] = action
-        self._last_action_sensor[:] = action
+        if compiled is None:
+            self._ctrl[self._actuator_index] = action
+            self._last_action_sensor[:] = action
+        else:
+            action = np.asarray(action)
+            compiled.write_action(
+                action if action.ndim == 1 else action.reshape(-1),
+                self._ctrl,
+                self.actuator_ids,
+                self._sensordata,
+                self._last_action_sensor_start,
+            )
         # The same substeps as mj_step(nstep=frame_skip), with the first step's halves moved: its first half (mj_step1)
         # ran at the end of the previous step, so the position and velocity stages (and the sensors read below) are
         # computed for the state being observed rather than for the one a substep before.
@@ -373,7 +409,31 @@ class AnymalEnv(MujocoEnv, EzPickle):
         if self.frame_skip > 1:
             mujoco.mj_step(model, data, nstep=self.frame_skip - 1)
         mujoco.mj_step1(model, data)
-        # Python floats from one tolist() cost less than numpy indexing and reductions on these short arrays.
+        if compiled is None:
+            observation, reward, terminated, forward_velocity, torque_cost, base_height = self._step_outcome()
+        else:
+            observation, reward, terminated, forward_velocity, torque_cost, base_height = compiled.step_outcome(
+                self._sensordata,
+                self._observed_start,
+                _OBSERVATION_OFFSET,
+                _OBSERVATION_SCALE,
+                self._scalars_start,
+                len(JOINT_NAMES),
+                self._n_touches,
+                self.forward_reward_weight,
+                self.max_forward_velocity,
+                self.torque_cost_weight,
+                self.min_upright,
+                self.termination_reward,
+            )
+        if self.render_mode == "human":
+            self.render()
+        info = {"forward_velocity": forward_velocity, "torque_cost": torque_cost, "base_height": base_height}
+        return observation, reward, terminated, False, info
+
+    def _step_outcome(self) -> tuple[np.ndarray, float, bool, float, float, float]:
+        # compiled_step.step_outcome in numpy; Python floats from one tolist() cost less than numpy indexing and
+        # reductions on these short arrays.
         scalars = self._scalar_sensors.tolist()
         forward_velocity = scalars[0]
         torque_cost = self.torque_cost_weight * math.hypot(*scalars[self._torques]) ** 2
@@ -381,10 +441,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         terminated = scalars[self._upright_index] < self.min_upright or any(scalars[self._touches])
         if terminated:
             reward += self.termination_reward
-        if self.render_mode == "human":
-            self.render()
-        info = {"forward_velocity": forward_velocity, "torque_cost": torque_cost, "base_height": scalars[self._height_index]}
-        return self._observation(), reward, terminated, False, info
+        return self._observation(), reward, terminated, forward_velocity, torque_cost, scalars[self._height_index]
 
     def reset_model(self) -> np.ndarray:
         """
