@@ -13,9 +13,11 @@ Usage: ``OMP_NUM_THREADS=1 python scripts/bench_envs.py [--steps 50] [--rounds 3
 """
 
 import argparse
+import importlib.util
 import os
 import time
 from collections.abc import Callable
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -66,12 +68,13 @@ def ours_inside(env: gym.Env) -> gym.Env:
     return env
 
 
-def wrapped_runners(env_id: str, actions: np.ndarray) -> tuple[Runner, Runner]:
+def wrapped_runners(env_id: str, actions: np.ndarray, **make_kwargs: Any) -> tuple[Runner, Runner]:
     """
+    :param make_kwargs: Keyword arguments of the environment.
     :return: Runners of our env alone and of the full ``gym.make`` stack, whose OrderEnforcing and PassiveEnvChecker
         are Gymnasium's.
     """
-    full = gym.make(env_id)
+    full = gym.make(env_id, **make_kwargs)
     return wrapped_runner(ours_inside(full), actions), wrapped_runner(full, actions)
 
 
@@ -123,8 +126,19 @@ def anymal_pairs() -> list[Pair]:
         mujoco.mj_step(model, data, nstep=4)
         return False
 
-    raw = continuing_runner(raw_step, lambda: mujoco.mj_resetDataKeyframe(model, data, 0))
-    return [("anymal walk", raw, *wrapped_runners("sb3_hmp/anymal-walk-v0", actions))]
+    def raw_reset() -> None:
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+
+    # Both ways of computing the step's arithmetic (AnymalEnv's use_numba), each against a raw loop of its own.
+    kernels = [True, False] if importlib.util.find_spec("numba") else [False]
+    return [
+        (
+            f"anymal walk ({'numba' if use_numba else 'numpy'})",
+            continuing_runner(raw_step, raw_reset),
+            *wrapped_runners("sb3_hmp/anymal-walk-v0", actions, use_numba=use_numba),
+        )
+        for use_numba in kernels
+    ]
 
 
 def metaworld_pairs() -> list[Pair]:

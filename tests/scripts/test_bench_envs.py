@@ -55,7 +55,9 @@ def test_anymal_row_reports_positive_rates():
         timeout=300,
         check=True,
     )
-    row = next(line for line in result.stdout.splitlines() if line.startswith("| anymal walk"))
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| anymal walk (")]
+    assert rows[-1].startswith("| anymal walk (numpy)")
+    row = rows[0]
     cells = [cell.strip() for cell in row.strip("|").split("|")]
     raw_rate, ours_rate, full_rate = (float(cells[index].replace(",", "")) for index in (1, 2, 4))
     assert min(raw_rate, ours_rate, full_rate) > 0
