@@ -73,7 +73,7 @@ def _index_or_slice(indices: np.ndarray) -> slice | np.ndarray:
     return indices
 
 
-def _compiled_step_kernels(use_numba: bool | None) -> ModuleType | None:
+def _compiled_step_module(use_numba: bool | None) -> ModuleType | None:
     if use_numba is None:
         use_numba = importlib.util.find_spec("numba") is not None
     elif not isinstance(use_numba, bool):
@@ -119,8 +119,8 @@ class AnymalEnv(MujocoEnv, EzPickle):
     :param render_mode: ``None``, ``"human"``, ``"rgb_array"`` or ``"depth_array"``.
     :param width: Width in pixels of rendered frames.
     :param height: Height in pixels of rendered frames.
-    :param use_numba: Whether the arithmetic around each physics step runs as numba kernels
-        (:mod:`sb3_hmp.envs.anymal.compiled_step`, extra ``numba``) instead of numpy: about 4 % of a step faster,
+    :param use_numba: Whether the observation, reward and termination are computed by a numba kernel
+        (:mod:`sb3_hmp.envs.anymal.compiled_step`, extra ``numba``) instead of numpy: about 3 % of a step faster,
         with bitwise-equal observations. ``None`` uses numba when it is installed.
     """
 
@@ -184,7 +184,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
             raise ValueError(f"min_upright must lie in [-1, 1), got {min_upright!r}.")
         if max_forward_velocity is not None and not max_forward_velocity > 0:
             raise ValueError(f"max_forward_velocity must be positive or None, got {max_forward_velocity!r}.")
-        self._compiled_step = _compiled_step_kernels(use_numba)
+        self._compiled_step = _compiled_step_module(use_numba)
         self.controller = PDController(kp=kp, kd=kd, torque_limit=torque_limit, action_scale=action_scale)
         resolved_model_path = resolve_model_path(model_path)
         default_to_headless_rendering()
@@ -351,11 +351,10 @@ class AnymalEnv(MujocoEnv, EzPickle):
         self._base_height_qpos = int(model.jnt_qposadr[root_joint]) + 2
         self._ctrl = data.ctrl
         self._actuator_index = _index_or_slice(self.actuator_ids)
-        self._sensordata = data.sensordata
+        self._sensordata = data.sensordata  # for the numba kernel, which takes addresses rather than views
         self._observed_start = int(model.sensor(_PREFIX + "linvel").adr[0])
         self._observed_sensors = data.sensordata[self._observed_start : self._observed_start + OBSERVATION_SIZE]
         self._last_action_sensor = self._observed_sensors[-len(JOINT_NAMES) :]
-        self._last_action_sensor_start = self._observed_start + OBSERVATION_SIZE - len(JOINT_NAMES)
         self._scalars_start = int(model.sensor(_PREFIX + "forward_velocity").adr[0])
         self._scalar_sensors = data.sensordata[self._scalars_start :]
         # Indices into the scalar block, in the order _add_sensors adds its sensors: velocity (x: forward), up axis
@@ -385,23 +384,13 @@ class AnymalEnv(MujocoEnv, EzPickle):
             info with ``forward_velocity`` (m/s), ``torque_cost`` and ``base_height`` (m).
         """
         # Right after the physics (cold caches) each numpy call costs about 1 % of the step: hence few, fused ones, or
-        # numba kernels (compiled_step) that do the same in one call each.
+        # a numba kernel (compiled_step) that does the same in one call.
         model, data = self.model, self.data
         compiled = self._compiled_step
         # The actuators hold the stance offset and the action scale (PDController.configure): ctrl is the action, and
         # MuJoCo clamps it to their [-1, 1] control range, as the last-action sensor's cutoff clamps the observed copy.
-        if compiled is None:
-            self._ctrl[self._actuator_index] = action
-            self._last_action_sensor[:] = action
-        else:
-            action = np.asarray(action)
-            compiled.write_action(
-                action if action.ndim == 1 else action.reshape(-1),
-                self._ctrl,
-                self.actuator_ids,
-                self._sensordata,
-                self._last_action_sensor_start,
-            )
+        self._ctrl[self._actuator_index] = action
+        self._last_action_sensor[:] = action
         # The same substeps as mj_step(nstep=frame_skip), with the first step's halves moved: its first half (mj_step1)
         # ran at the end of the previous step, so the position and velocity stages (and the sensors read below) are
         # computed for the state being observed rather than for the one a substep before.

@@ -1,35 +1,15 @@
 """
-AnymalEnv's arithmetic around each physics step, compiled by numba (extra ``numba``).
+AnymalEnv's arithmetic after each physics step, compiled by numba (extra ``numba``).
 
-Both kernels do what :meth:`AnymalEnv.step` does with numpy and Python floats when numba is absent, in one call
-each: after a MuJoCo step each numpy call costs about 1 % of the control step, and these replace about ten. The
+The kernel does in one call what ``AnymalEnv._step_outcome`` does with numpy and Python floats when numba is absent:
+right after a MuJoCo step each numpy call costs about 1 % of the control step, and it replaces about eight. The
 observation is computed with the same float32 operations in the same order, so it is bitwise equal to the numpy
 path's; the torque cost sums its squares in another order, so rewards agree to rounding. A test checks both.
+(Writing the action stays in numpy: two slice assignments cost less than a kernel call's argument checks.)
 """
 
 import numpy as np
 from numba import njit
-
-
-@njit(cache=True)
-def write_action(
-    action: np.ndarray, ctrl: np.ndarray, actuator_ids: np.ndarray, sensordata: np.ndarray, last_action_start: int
-) -> None:  # pragma: no cover - compiled; its results are checked against the numpy path
-    """
-    Set the controls of the leg actuators and the last-action sensor to ``action``.
-
-    :param action: 1-D action in joint order; MuJoCo clamps both copies (control range, sensor cutoff).
-    :param ctrl: ``MjData.ctrl``.
-    :param actuator_ids: Actuator of each joint.
-    :param sensordata: ``MjData.sensordata``.
-    :param last_action_start: Address of the last-action sensor.
-    """
-    # Compiled code does not check bounds: a longer action would write past ctrl.
-    if action.shape[0] != actuator_ids.shape[0]:
-        raise ValueError("The action must have one entry per leg joint.")
-    for joint in range(action.shape[0]):
-        ctrl[actuator_ids[joint]] = action[joint]
-        sensordata[last_action_start + joint] = action[joint]
 
 
 @njit(cache=True)
