@@ -117,24 +117,25 @@ def anymal_pairs() -> list[Pair]:
 
     # Small random targets around the stance: the robot stays up, so both sides simulate the same contacts.
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, size=(EPISODE, 12)).astype(np.float32)
-    model = mujoco.MjModel.from_xml_path(str(primitive_model_path()))
-    data = mujoco.MjData(model)
     targets = DEFAULT_JOINT_ANGLES + 0.5 * actions.astype(np.float64)
 
-    def raw_step(index: int) -> bool:
-        data.ctrl[:] = targets[index]
-        mujoco.mj_step(model, data, nstep=4)
-        return False
+    def raw_runner() -> Runner:
+        model = mujoco.MjModel.from_xml_path(str(primitive_model_path()))
+        data = mujoco.MjData(model)
 
-    def raw_reset() -> None:
-        mujoco.mj_resetDataKeyframe(model, data, 0)
+        def raw_step(index: int) -> bool:
+            data.ctrl[:] = targets[index]
+            mujoco.mj_step(model, data, nstep=4)
+            return False
+
+        return continuing_runner(raw_step, lambda: mujoco.mj_resetDataKeyframe(model, data, 0))
 
     # Both ways of computing the step's arithmetic (AnymalEnv's use_numba), each against a raw loop of its own.
     kernels = [True, False] if importlib.util.find_spec("numba") else [False]
     return [
         (
             f"anymal walk ({'numba' if use_numba else 'numpy'})",
-            continuing_runner(raw_step, raw_reset),
+            raw_runner(),
             *wrapped_runners("sb3_hmp/anymal-walk-v0", actions, use_numba=use_numba),
         )
         for use_numba in kernels
