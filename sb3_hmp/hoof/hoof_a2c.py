@@ -9,6 +9,7 @@ from gymnasium import spaces
 from stable_baselines3 import A2C
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import Distribution, kl_divergence
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.sb2_compat.rmsprop_tf_like import RMSpropTFLike
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
@@ -79,7 +80,8 @@ class HOOF_A2C(A2C):
     (``RMSpropTFLike``, alpha 0.99, eps 1e-5). There is no ``learning_rate`` argument: HOOF chooses it.
 
     :param policy: The policy model to use (MlpPolicy, ...); Gaussian or categorical actions, no gSDE
-    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param env: The environment to learn from (if registered in Gym, can be str); None only with
+        ``_init_setup_model=False``, as ``load`` does when it is given no env
     :param n_steps: The number of steps to run for each environment per update; each environment's segment is one
         WIS trajectory
     :param gamma: Discount factor
@@ -111,7 +113,7 @@ class HOOF_A2C(A2C):
     def __init__(
         self,
         policy: str | type[ActorCriticPolicy],
-        env: GymEnv | str,
+        env: GymEnv | str | None,
         n_steps: int = 5,
         gamma: float = 0.99,
         gae_lambda: float = 1.0,
@@ -170,10 +172,7 @@ class HOOF_A2C(A2C):
             device=device,
             _init_setup_model=False,
         )
-        if self.observation_space is not None and isinstance(self.observation_space, spaces.Dict):
-            raise ValueError("HOOF_A2C does not support Dict observation spaces: flatten them (gymnasium FlattenObservation).")
-        if self.action_space is not None and not isinstance(self.action_space, (spaces.Box, spaces.Discrete)):
-            raise ValueError(f"HOOF_A2C supports Box and Discrete action spaces, got {self.action_space}.")
+        check_hoof_env(self, env, _init_setup_model)
         self.lr_upper_bound = lr_upper_bound
         self.n_lr_candidates = n_lr_candidates
         self.ent_coef_upper_bound = ent_coef_upper_bound
@@ -301,6 +300,31 @@ class HOOF_A2C(A2C):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+
+def check_hoof_env(model: OnPolicyAlgorithm, env: GymEnv | str | None, init_setup_model: bool) -> None:
+    """
+    Reject spaces HOOF cannot handle, and a missing env when the networks are to be built now.
+
+    With ``env=None`` (``load`` without an env) SB3 sets no spaces in ``__init__``; ``load`` restores the saved ones,
+    which were checked when the model was created, before it calls ``_setup_model``.
+
+    :param model: the HOOF algorithm, after ``OnPolicyAlgorithm.__init__``
+    :param env: the ``env`` argument given to the constructor
+    :param init_setup_model: the ``_init_setup_model`` argument given to the constructor
+    """
+    name = type(model).__name__
+    if env is None:
+        if init_setup_model:
+            raise ValueError(
+                f"{name}: env is None, so there are no spaces to build the networks from. Pass an env, or pass "
+                "_init_setup_model=False and set observation_space and action_space before _setup_model() (as load() does)."
+            )
+        return
+    if isinstance(model.observation_space, spaces.Dict):
+        raise ValueError(f"{name} does not support Dict observation spaces: flatten them (gymnasium FlattenObservation).")
+    if not isinstance(model.action_space, (spaces.Box, spaces.Discrete)):
+        raise ValueError(f"{name} supports Box and Discrete action spaces, got {model.action_space}.")
 
 
 def check_hoof_a2c_settings(

@@ -18,7 +18,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from sb3_hmp.hoof.gamma_lambda_advantages import gamma_lambda_advantages
 from sb3_hmp.hoof.gamma_lambda_policy import GammaLambdaActorCriticPolicy
-from sb3_hmp.hoof.hoof_a2c import summed_kl
+from sb3_hmp.hoof.hoof_a2c import check_hoof_env, summed_kl
 from sb3_hmp.hoof.hoof_rollout_buffer import HOOFRolloutBuffer
 from sb3_hmp.hoof.raw_reward_recorder import with_raw_reward_recorder
 from sb3_hmp.hoof.weighted_importance_sampling import (
@@ -51,7 +51,8 @@ class HOOF_TRPO(TRPO):
     delta is comparable with the paper's range, and TRPO's ``target_kl`` equals ``delta / action_dim``.
 
     :param policy: The policy model to use (MlpPolicy, or a subclass of ``GammaLambdaActorCriticPolicy``)
-    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param env: The environment to learn from (if registered in Gym, can be str); None only with
+        ``_init_setup_model=False``, as ``load`` does when it is given no env
     :param learning_rate: The learning rate of the critic's optimizer (Adam)
     :param n_steps: The number of steps to run for each environment per update
     :param batch_size: critic minibatch size per (gamma, lambda) candidate (the minibatch holds that many samples for
@@ -84,7 +85,7 @@ class HOOF_TRPO(TRPO):
     def __init__(
         self,
         policy: str | type[GammaLambdaActorCriticPolicy],
-        env: GymEnv | str,
+        env: GymEnv | str | None,
         learning_rate: float | Schedule = 1e-3,
         n_steps: int = 1024,
         batch_size: int = 64,
@@ -143,12 +144,7 @@ class HOOF_TRPO(TRPO):
             device=device,
             _init_setup_model=False,
         )
-        if self.observation_space is not None and isinstance(self.observation_space, spaces.Dict):
-            raise ValueError(
-                "HOOF_TRPO does not support Dict observation spaces: flatten them (gymnasium FlattenObservation)."
-            )
-        if self.action_space is not None and not isinstance(self.action_space, (spaces.Box, spaces.Discrete)):
-            raise ValueError(f"HOOF_TRPO supports Box and Discrete action spaces, got {self.action_space}.")
+        check_hoof_env(self, env, _init_setup_model)
         self.gamma_range = (float(gamma_range[0]), float(gamma_range[1]))
         self.lambda_range = (float(lambda_range[0]), float(lambda_range[1]))
         self.target_kl_range = (float(target_kl_range[0]), float(target_kl_range[1]))

@@ -170,6 +170,30 @@ def test_save_and_load_round_trip(tmp_path):
     assert len(loaded.hyperparameter_history) == 2
 
 
+def test_load_without_env_predicts_like_the_saved_model(tmp_path):
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+    model = HOOF_A2C("MlpPolicy", env, n_lr_candidates=5, seed=0)
+    model.learn(2 * 5 * 4)
+    observations = np.random.default_rng(1).uniform(-1.0, 1.0, size=(6, 3)).astype(np.float32)
+    expected_actions, _ = model.predict(observations, deterministic=True)
+    model.save(tmp_path / "hoof_a2c")
+    loaded = HOOF_A2C.load(tmp_path / "hoof_a2c")
+    assert loaded.get_env() is None
+    actions, _ = loaded.predict(observations, deterministic=True)
+    np.testing.assert_allclose(actions, expected_actions)
+    # Training resumes once an env is attached.
+    loaded.set_env(env)
+    loaded.learn(2 * 5, reset_num_timesteps=False)
+    assert len(loaded.hyperparameter_history) == 1
+
+
+def test_constructor_without_env_defers_the_networks():
+    model = HOOF_A2C("MlpPolicy", None, n_lr_candidates=5, _init_setup_model=False)
+    assert model.n_lr_candidates == 5 and model.hyperparameter_history == []
+    with pytest.raises(ValueError, match=r"env is None.*_init_setup_model=False"):
+        HOOF_A2C("MlpPolicy", None)
+
+
 @pytest.mark.parametrize(
     ("settings", "field"),
     [

@@ -116,6 +116,29 @@ def test_save_and_load_round_trip(tmp_path):
     assert len(loaded.hyperparameter_history) == 1
 
 
+def test_load_without_env_predicts_like_the_saved_model(tmp_path):
+    model = small_model()
+    model.learn(512)
+    observations = th.as_tensor(np.random.default_rng(1).uniform(-1.0, 1.0, size=(6, 3)), dtype=th.float32)
+    expected_actions, _ = model.predict(observations.numpy(), deterministic=True)
+    with th.no_grad():
+        expected_values = model.policy.predict_values(observations)
+    model.save(tmp_path / "hoof_trpo")
+    loaded = HOOF_TRPO.load(tmp_path / "hoof_trpo")
+    assert loaded.get_env() is None
+    actions, _ = loaded.predict(observations.numpy(), deterministic=True)
+    np.testing.assert_allclose(actions, expected_actions)
+    with th.no_grad():
+        th.testing.assert_close(loaded.policy.predict_values(observations), expected_values)
+
+
+def test_constructor_without_env_defers_the_networks():
+    model = HOOF_TRPO("MlpPolicy", None, n_gamma_lambda_candidates=3, _init_setup_model=False)
+    assert model.n_gamma_lambda_candidates == 3 and model.hyperparameter_history == []
+    with pytest.raises(ValueError, match=r"env is None.*_init_setup_model=False"):
+        HOOF_TRPO("MlpPolicy", None)
+
+
 def test_policy_critic_is_left_out_of_the_natural_gradient():
     model = small_model()
     names = [name for name, _ in model.policy.named_parameters() if "value" in name]
