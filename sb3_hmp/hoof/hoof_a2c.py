@@ -152,7 +152,8 @@ class HOOF_A2C(A2C):
             policy_kwargs["optimizer_kwargs"] = dict(alpha=0.99, eps=1e-5, weight_decay=0)
         super().__init__(
             policy,
-            env,
+            # SB3 annotates env without None, although its own load() passes None.
+            env,  # type: ignore[arg-type]
             # The optimizer always takes the unit step; HOOF rescales it by the chosen rate.
             learning_rate=1.0,
             n_steps=n_steps,

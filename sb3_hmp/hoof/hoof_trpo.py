@@ -123,7 +123,8 @@ class HOOF_TRPO(TRPO):
         policy_kwargs.setdefault("gamma_lambda", (gamma, gae_lambda))
         super().__init__(
             policy,
-            env,
+            # SB3 annotates env without None, although its own load() passes None.
+            env,  # type: ignore[arg-type]
             learning_rate=learning_rate,
             n_steps=n_steps,
             batch_size=batch_size,
