@@ -90,12 +90,18 @@ class MetaworldGoalSampling(gym.Wrapper):
     ``reset(seed=...)`` seeds the environment's ``np_random`` (via its ``seed`` method) and the goal is drawn from it,
     so that seeds control the goals. ``info`` gains ``is_success`` (SB3's name, used by its evaluation callbacks).
 
-    :param env: A Metaworld ``SawyerXYZEnv`` whose task has been set.
+    Observations are cast to float32, the dtype of the other ``sb3_hmp`` environments: Metaworld computes them in float64,
+    which SB3 would otherwise store in replay buffers at twice the size, and cast to float32 anyway before its networks.
+
+    :param env: A Metaworld ``SawyerXYZEnv`` whose task has been set, with the observation space of its visible goal.
     :param randomize_goal: Draw a new goal at every reset (else only at the first reset and at seeded resets).
     """
 
     def __init__(self, env: gym.Env, randomize_goal: bool) -> None:
         super().__init__(env)
+        space = cast(gym.spaces.Box, env.observation_space)
+        # Rounding to nearest is monotone, so float32 observations stay inside the float32-rounded bounds.
+        self.observation_space = gym.spaces.Box(space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32)
         self.randomize_goal = randomize_goal
         self._has_goal = False
         # A SawyerXYZEnv, whose goal sampling is reachable only through these attributes (Metaworld's own benchmark
@@ -103,13 +109,13 @@ class MetaworldGoalSampling(gym.Wrapper):
         self._sawyer: Any = cast(Any, env.unwrapped)
         self._sawyer.seeded_rand_vec = True
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """
         Reset, drawing a new goal when the goal is random, on the first reset, or when ``seed`` is given.
 
         :param seed: Seeds the environment's RNG, hence the goal sequence.
         :param options: Passed on to Metaworld.
-        :return: The first observation and info.
+        :return: The first observation (float32) and info.
         """
         if seed is not None:
             self._sawyer.seed(seed)
@@ -118,18 +124,18 @@ class MetaworldGoalSampling(gym.Wrapper):
         observation, info = self.env.reset(options=options)
         self._sawyer._freeze_rand_vec = True
         self._has_goal = True
-        return observation, info
+        return observation.astype(np.float32), info
 
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """
         Step Metaworld and add ``is_success`` to ``info``.
 
         :param action: Action in [-1, 1]^4.
-        :return: Observation, reward, terminated, truncated, info.
+        :return: Observation (float32), reward, terminated, truncated, info.
         """
         observation, reward, terminated, truncated, info = self.env.step(action)
         info["is_success"] = bool(info["success"])
-        return observation, reward, terminated, truncated, info
+        return observation.astype(np.float32), reward, terminated, truncated, info
 
 
 def make_metaworld_env(
@@ -143,7 +149,7 @@ def make_metaworld_env(
     height: int = 480,
 ) -> gym.Env:
     """
-    Create a Metaworld v3 task with its goal visible in the observation (39-d), 500 steps per episode.
+    Create a Metaworld v3 task with its goal visible in the observation (39-d, float32), 500 steps per episode.
 
     A factory rather than a class because Metaworld environments do not pickle: SubprocVecEnv ships this function
     and its arguments to the workers instead.

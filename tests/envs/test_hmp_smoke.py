@@ -16,7 +16,7 @@ torch.set_num_threads(1)
     [
         "sb3_hmp/dmc-cartpole-swingup-v0",
         "sb3_hmp/anymal-walk-v0",
-        "sb3_hmp/metaworld-reach-v3",  # float64 observations
+        "sb3_hmp/metaworld-reach-v3",
         "HalfCheetah-v5",  # float64 observations
     ],
 )

@@ -53,7 +53,7 @@ def test_sb3_checker_misreads_compute_reward_as_a_goal_env():
 def test_spaces_and_step_api_that_sb3_check_env_would_have_checked():
     env = gym.make("sb3_hmp/metaworld-push-v3")
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-    assert env.observation_space.shape == (39,) and env.observation_space.dtype == np.float64
+    assert env.observation_space.shape == (39,) and env.observation_space.dtype == np.float32
     observation, info = env.reset(seed=0)
     assert env.observation_space.contains(observation) and isinstance(info, dict)
     for _ in range(20):
@@ -62,7 +62,7 @@ def test_spaces_and_step_api_that_sb3_check_env_would_have_checked():
         assert isinstance(reward, float) and 0.0 <= reward <= 10.0
         assert terminated is False and truncated is False
         assert info["success"] in (0.0, 1.0) and info["is_success"] == bool(info["success"])
-    np.testing.assert_array_equal(goal_of(observation), env.unwrapped._target_pos)
+    np.testing.assert_array_equal(goal_of(observation), env.unwrapped._target_pos.astype(np.float32))
 
 
 def test_episodes_last_500_steps_and_end_by_truncation():
