@@ -2,6 +2,9 @@
 Crash-safe checkpoints of an off-policy model (HMP): model, replay buffer (behaviour log-probs included), VecNormalize
 statistics and every RNG state, written atomically, and the helper that resumes from them.
 
+The mechanics take the model, or the algorithm class to load with, as an argument and never import a learner, so that
+``sb3_hmp.hmp`` can depend on this module (through ``model_files``) without an import cycle.
+
 A checkpoint is a folder ``checkpoint_<num_timesteps>`` written under a temporary name and renamed when complete, so a
 crash (SIGKILL, full disk) during a save leaves the previous checkpoints as they were. Resuming at a checkpoint that
 falls on an episode end of every env continues exactly like the uninterrupted run; see ``docs/reliability.md``.
@@ -13,7 +16,7 @@ import random
 import shutil
 from copy import deepcopy
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
@@ -22,6 +25,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+
+SelfOffPolicyAlgorithm = TypeVar("SelfOffPolicyAlgorithm", bound=OffPolicyAlgorithm)
 
 CHECKPOINT_PREFIX = "checkpoint_"
 MODEL_FILE = "model.zip"
@@ -152,12 +157,12 @@ def remove_stale_temporaries(directory: str | os.PathLike[str]) -> None:
 
 
 def load_checkpoint(
+    model_class: type[SelfOffPolicyAlgorithm],
     path: str | os.PathLike[str],
-    env: GymEnv | None,
-    model_class: type[OffPolicyAlgorithm] | None = None,
+    env: GymEnv | None = None,
     device: th.device | str = "auto",
     **kwargs: Any,
-) -> OffPolicyAlgorithm:
+) -> SelfOffPolicyAlgorithm:
     """
     Load a checkpoint so that ``model.learn(remaining, reset_num_timesteps=False)`` continues the run: the same
     parameters, target networks, duals, optimizer states, step counters, replay buffer and RNG states.
@@ -165,18 +170,19 @@ def load_checkpoint(
     The envs are reset here (their simulator state is not part of a checkpoint), with the generators they had at the
     save, and the VecNormalize statistics are restored after that reset so it does not count the first observation twice.
 
+    :param model_class: The algorithm class that saved the checkpoint, e.g. ``sb3_hmp.HMP``; its ``load`` reads the model.
     :param path: A checkpoint folder, or a folder of checkpoints (the newest complete one is used).
     :param env: The env to continue with, unnormalized (a saved VecNormalize is put around it) and with as many envs
-        as at the save. None loads without an env (e.g. to inspect the model).
-    :param model_class: The algorithm (default: ``sb3_hmp.HMP``).
+        as at the save. None (as in SB3's ``load``) loads without an env, e.g. to inspect the model; pass one to resume.
     :param device: Device of the loaded model.
     :param kwargs: Passed on to ``model_class.load``.
     :return: The model.
     """
-    if model_class is None:
-        from sb3_hmp.hmp.hmp import HMP  # here, not at the top: sb3_hmp.common must not import sb3_hmp.hmp on import
-
-        model_class = HMP
+    if not (isinstance(model_class, type) and issubclass(model_class, OffPolicyAlgorithm)):
+        raise TypeError(
+            f"load_checkpoint: model_class must be the off-policy algorithm class that saved the checkpoint, got "
+            f"{model_class!r}. Pass it first: load_checkpoint(HMP, path, env) with `from sb3_hmp import HMP`."
+        )
     checkpoint = Path(path)
     if checkpoint_steps(checkpoint) is None:
         newest = latest_checkpoint(checkpoint)
@@ -195,7 +201,7 @@ def load_checkpoint(
     if env is not None and rng_states["envs"] is not None and len(rng_states["envs"]) != n_envs:
         raise ValueError(
             f"load_checkpoint: the checkpoint holds {len(rng_states['envs'])} envs, the given env has {n_envs}. Pass an "
-            "env with the same number of envs to resume, or load the model alone with HMP.load."
+            f"env with the same number of envs to resume, or load the model alone with {model_class.__name__}.load."
         )
     vec_normalize: VecNormalize | None = None
     if env is not None and (checkpoint / VEC_NORMALIZE_FILE).is_file():

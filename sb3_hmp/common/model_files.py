@@ -17,9 +17,10 @@ class ModelFileError(ValueError):
     """A file given to ``load`` is not a usable model of the expected algorithm."""
 
 
-def resolve_model_path(path: str | os.PathLike[str]) -> Path:
+def resolve_model_path(path: str | os.PathLike[str], algorithm: str = "<algorithm class>") -> Path:
     """
     :param path: What the user passed to ``load``; like SB3, ``.zip`` may be left out.
+    :param algorithm: Name of the algorithm class, for the message about a folder of checkpoints (e.g. ``"HMP"``).
     :return: The existing file.
     :raises FileNotFoundError: Naming the paths that were tried.
     """
@@ -27,7 +28,10 @@ def resolve_model_path(path: str | os.PathLike[str]) -> Path:
     if given.is_dir():
         hint = "Pass the .zip file saved by model.save()."
         if checkpoint_steps(given) is not None or latest_checkpoint(given) is not None:
-            hint = "It holds checkpoints: resume with sb3_hmp.common.checkpoints.load_checkpoint, or pass its model.zip."
+            hint = (
+                "It holds checkpoints: resume with sb3_hmp.common.checkpoints.load_checkpoint"
+                f"({algorithm}, folder, env), or pass its model.zip."
+            )
         raise FileNotFoundError(f"{given} is a folder, not a saved model. {hint}")
     for candidate in (given, given.with_name(given.name + ".zip")):
         if candidate.is_file():
@@ -46,7 +50,7 @@ def check_model_file(path: str | os.PathLike[str], algorithm: str, required_memb
     :raises FileNotFoundError: If there is no such file.
     :raises ModelFileError: If it is truncated, corrupt, not an SB3 model, or a model of another algorithm.
     """
-    file = resolve_model_path(path)
+    file = resolve_model_path(path, algorithm)
     if not zipfile.is_zipfile(file):
         size = file.stat().st_size
         raise ModelFileError(

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch as th
 
+from sb3_hmp import HMP
 from sb3_hmp.common.checkpoints import (
     CrashSafeCheckpoint,
     latest_checkpoint,
@@ -46,7 +47,7 @@ def test_checkpoint_restores_every_piece_of_state(tmp_path):
     rng = (random.getstate(), np.random.get_state(), th.get_rng_state(), model.action_space.np_random.bit_generator.state)
     random.random(), np.random.rand(), th.rand(1)  # what happens between a crash and a resume
 
-    resumed = load_checkpoint(path, make_env())
+    resumed = load_checkpoint(HMP, path, make_env())
     _assert_same_parameters(model, resumed)  # actor, critic and both target networks are in the policy
     assert th.equal(next(model.actor_target.parameters()), next(resumed.actor_target.parameters()))
     for optimizer in (lambda m: m.actor.optimizer, lambda m: m.critic.optimizer, lambda m: m.dual_optimizer):
@@ -74,7 +75,7 @@ def test_interrupted_run_matches_uninterrupted_run_exactly(tmp_path, normalize):
     interrupted.learn(2 * SAVE_FREQ, callback=CrashSafeCheckpoint(SAVE_FREQ, tmp_path / "b"))
     del interrupted
     random.random(), np.random.rand(), th.rand(1)
-    resumed = load_checkpoint(tmp_path / "b", make_env())
+    resumed = load_checkpoint(HMP, tmp_path / "b", make_env())
     assert resumed.num_timesteps == 2 * SAVE_FREQ
     resumed.learn(SAVE_FREQ, reset_num_timesteps=False, callback=CrashSafeCheckpoint(SAVE_FREQ, tmp_path / "b"))
 
@@ -111,7 +112,7 @@ def test_sigkill_mid_run_then_resume_continues_and_matches_uninterrupted_run(tmp
 
     checkpoint = latest_checkpoint(save_path)
     assert checkpoint is not None
-    resumed = load_checkpoint(save_path, make_env())
+    resumed = load_checkpoint(HMP, save_path, make_env())
     steps_at_kill = resumed.num_timesteps
     assert steps_at_kill >= 2 * SAVE_FREQ and steps_at_kill % SAVE_FREQ == 0
     resumed.learn(SAVE_FREQ, reset_num_timesteps=False, callback=CrashSafeCheckpoint(SAVE_FREQ, save_path))
@@ -140,7 +141,7 @@ def test_failed_save_leaves_previous_checkpoint_intact_and_no_partial_files(tmp_
     assert error.value.errno == errno.ENOSPC
     assert sorted(path.name for path in tmp_path.iterdir()) == [previous.name]
     assert {path.name: path.read_bytes() for path in previous.iterdir()} == previous_files
-    assert load_checkpoint(tmp_path, make_env()).num_timesteps == EPISODE_STEPS
+    assert load_checkpoint(HMP, tmp_path, make_env()).num_timesteps == EPISODE_STEPS
 
 
 def test_leftovers_of_a_killed_save_are_ignored_and_cleaned(tmp_path):
@@ -166,10 +167,12 @@ def test_only_the_newest_checkpoints_are_kept(tmp_path):
     [
         (lambda tmp: CrashSafeCheckpoint(0, tmp), ValueError, "save_freq must be a positive integer"),
         (lambda tmp: CrashSafeCheckpoint(10, tmp, keep_last=0), ValueError, "keep_last must be an integer >= 1"),
-        (lambda tmp: load_checkpoint(tmp, make_env()), FileNotFoundError, "neither a checkpoint folder"),
-        (lambda tmp: load_checkpoint(tmp / "missing", make_env()), FileNotFoundError, "neither a checkpoint folder"),
+        (lambda tmp: load_checkpoint(HMP, tmp, make_env()), FileNotFoundError, "neither a checkpoint folder"),
+        (lambda tmp: load_checkpoint(HMP, tmp / "missing", make_env()), FileNotFoundError, "neither a checkpoint folder"),
+        (lambda tmp: load_checkpoint(tmp, make_env()), TypeError, r"model_class must be .* load_checkpoint\(HMP, path, env\)"),
+        (lambda tmp: load_checkpoint(dict, tmp, make_env()), TypeError, "model_class must be the off-policy algorithm class"),
     ],
-    ids=["save_freq", "keep_last", "empty-folder", "missing-folder"],
+    ids=["save_freq", "keep_last", "empty-folder", "missing-folder", "path-first", "not-an-algorithm"],
 )
 def test_bad_checkpoint_arguments_are_rejected(tmp_path, make_call, error, match):
     with pytest.raises(error, match=match):
@@ -179,10 +182,43 @@ def test_bad_checkpoint_arguments_are_rejected(tmp_path, make_call, error, match
 def test_resuming_with_another_number_of_envs_is_rejected(tmp_path):
     save_checkpoint(make_model(make_env()), tmp_path)
     with pytest.raises(ValueError, match="holds 1 envs, the given env has 2"):
-        load_checkpoint(tmp_path, make_env(n_envs=2))
+        load_checkpoint(HMP, tmp_path, make_env(n_envs=2))
 
 
 def test_a_folder_without_the_checkpoint_files_is_rejected(tmp_path):
     (tmp_path / "checkpoint_000000000050").mkdir()
     with pytest.raises(FileNotFoundError, match=r"lacks \['model.zip', 'replay_buffer.pkl', 'rng_states.pkl'\]"):
-        load_checkpoint(tmp_path, make_env())
+        load_checkpoint(HMP, tmp_path, make_env())
+
+
+CHECKPOINT_WITHOUT_THE_LEARNER = """
+import sys
+from stable_baselines3 import SAC
+from stable_baselines3.common.env_util import make_vec_env
+from sb3_hmp.common.checkpoints import latest_checkpoint, load_checkpoint, save_checkpoint
+import sb3_hmp.common.model_files  # noqa: F401  (the other half of the former cycle)
+
+env = make_vec_env("Pendulum-v1", n_envs=1, seed=0)
+model = SAC("MlpPolicy", env, learning_starts=10, batch_size=8, buffer_size=100, seed=0)
+model.learn(20)
+save_checkpoint(model, sys.argv[1])
+resumed = load_checkpoint(SAC, latest_checkpoint(sys.argv[1]), make_vec_env("Pendulum-v1", n_envs=1))
+assert isinstance(resumed, SAC) and resumed.num_timesteps == 20 and resumed.replay_buffer.pos == 20
+print(sorted(name for name in sys.modules if name.startswith("sb3_hmp")))
+"""
+
+
+def test_checkpoints_neither_import_nor_need_the_learner(tmp_path):
+    # A fresh interpreter, so that no other test has imported sb3_hmp.hmp already.
+    result = subprocess.run(
+        [sys.executable, "-c", CHECKPOINT_WITHOUT_THE_LEARNER, str(tmp_path)],
+        cwd=REPO_ROOT,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    imported = result.stdout.strip().splitlines()[-1]
+    assert "sb3_hmp.common.checkpoints" in imported
+    assert "sb3_hmp.hmp" not in imported, imported
