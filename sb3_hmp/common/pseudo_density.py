@@ -1,11 +1,24 @@
-"""Eq. (9) of the HMP paper: piecewise-constant pseudo-densities that let discrete components score any action."""
+"""
+Eq. (9) of the HMP paper: piecewise-constant pseudo-densities that let discrete components score any action, and the
+one measure in which every component of a mixture is a density.
+
+The mixture is a density on R^D (Lebesgue measure): the Gaussian is scored where it samples, including outside the
+box; bounded families (Kumaraswamy, discrete) have ``LOG_DENSITY_FLOOR`` per dimension outside [-1, 1]; and a discrete
+component is the piecewise-uniform density of eq. (9), so it also *samples* from it: a bin, then a uniform point of
+that bin's ball inside the box. Samples then come from the very density that scores them, so with flat E-step weights
+the expected score of every parameter is zero (``tests/common/test_action_measure.py``).
+"""
 
 import torch as th
 
 DEFAULT_BALL_RADIUS = 0.1
-# Per-dimension floor of the log pseudo-density, for actions outside every ball (eq. 9 gives exactly 0 there).
-LOG_PSEUDO_DENSITY_FLOOR = -18.420680743952367  # log(1e-8)
+# Per-dimension floor of the log-density of bounded families, outside their support (outside every ball of a discrete
+# component, outside [-1, 1] for all of them): eq. (9) gives exactly 0 there. A constant, so it gives no gradient.
+LOG_DENSITY_FLOOR = -18.420680743952367  # log(1e-8)
 _MASKED = -1e4
+# Uniform draws inside a ball stay this far (as a fraction of the ball) from its ends, so that no sample lands on the
+# box's edge, where a Kumaraswamy density is singular.
+_BALL_END_MARGIN = 1e-6
 
 
 def bin_centres(n_bins: int, device: th.device | str = "cpu") -> th.Tensor:
@@ -23,13 +36,28 @@ def ball_lengths_in_box(centres: th.Tensor, radius: float) -> th.Tensor:
     return (centres + radius).clamp(max=1.0) - (centres - radius).clamp(min=-1.0)
 
 
+def sample_in_balls(chosen_centres: th.Tensor, radius: float) -> th.Tensor:
+    """
+    Uniform points of the balls [c - radius, c + radius] inside [-1, 1]: a sample of eq. (9)'s density once the bin
+    is drawn.
+
+    :param chosen_centres: The centre of the drawn bin of every sample, any shape.
+    :param radius: Ball radius delta.
+    :return: Points of the same shape, never on the box's edge.
+    """
+    lower = (chosen_centres - radius).clamp(min=-1.0)
+    upper = (chosen_centres + radius).clamp(max=1.0)
+    fraction = th.rand_like(chosen_centres).clamp(_BALL_END_MARGIN, 1.0 - _BALL_END_MARGIN)
+    return lower + (upper - lower) * fraction
+
+
 def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th.Tensor, radius: float) -> th.Tensor:
     """
     Per-dimension log of eq. (9), pi(a) = sum_k p_k * 1[a in B_radius(c_k)] / |B_radius(c_k) within [-1, 1]|.
 
     The indicator of each ball is read as the uniform density on the part of the ball inside the action box, so the
     pseudo-density integrates to 1 over the box whenever balls do not overlap (e.g. 2, 5 or 9 bins with radius 0.1).
-    Actions outside the box are first clipped into it; actions outside every ball get ``LOG_PSEUDO_DENSITY_FLOOR``.
+    Actions outside every ball, or outside the box, get ``LOG_DENSITY_FLOOR``.
 
     :param bin_log_probs: Log-probabilities of the bins, shape [..., K].
     :param actions: Actions, shape broadcastable to ``bin_log_probs.shape[:-1]``.
@@ -37,7 +65,7 @@ def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th
     :param radius: Ball radius delta (0.1 in the paper).
     :return: Log pseudo-densities, broadcast shape of ``bin_log_probs.shape[:-1]`` and ``actions``.
     """
-    actions = actions.clamp(-1.0, 1.0)
+    inside_box = actions.abs() <= 1.0
     n_bins = centres.shape[0]
     log_lengths = ball_lengths_in_box(centres, radius).log()
     spacing = 2.0 / (n_bins - 1)
@@ -46,11 +74,11 @@ def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th
         nearest = ((actions + 1.0) / spacing).round().long().clamp(0, n_bins - 1)
         shape = th.broadcast_shapes(bin_log_probs.shape[:-1], actions.shape)
         scores = bin_log_probs.expand(*shape, n_bins).gather(-1, nearest.expand(shape).unsqueeze(-1)).squeeze(-1)
-        in_ball = (actions - centres[nearest]).abs() <= radius
+        in_ball = ((actions - centres[nearest]).abs() <= radius) & inside_box
         log_density = scores - log_lengths[nearest]
-        return th.where(in_ball, log_density, th.full_like(log_density, LOG_PSEUDO_DENSITY_FLOOR))
-    in_balls = (actions.unsqueeze(-1) - centres).abs() <= radius
+        return th.where(in_ball, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR))
+    in_balls = ((actions.unsqueeze(-1) - centres).abs() <= radius) & inside_box.unsqueeze(-1)
     scores = bin_log_probs - log_lengths
     # Masking with a finite value (not -inf) keeps the logsumexp gradient finite when no ball contains the action.
     masked = th.where(in_balls, scores, th.full_like(scores, _MASKED))
-    return th.logsumexp(masked, dim=-1).clamp(min=LOG_PSEUDO_DENSITY_FLOOR)
+    return th.logsumexp(masked, dim=-1).clamp(min=LOG_DENSITY_FLOOR)

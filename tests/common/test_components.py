@@ -6,9 +6,15 @@ import numpy as np
 import pytest
 import torch as th
 from scipy import integrate
+from scipy.stats import norm
 
 from sb3_hmp.common.components import CategoricalFamily, DiscreteGaussianFamily, GaussianFamily, KumaraswamyFamily
-from sb3_hmp.common.components.kumaraswamy import kumaraswamy_kl_divergence, kumaraswamy_log_prob, kumaraswamy_mode
+from sb3_hmp.common.components.kumaraswamy import (
+    kumaraswamy_density_mode,
+    kumaraswamy_kl_divergence,
+    kumaraswamy_log_prob,
+)
+from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR
 
 DOUBLE = th.float64
 
@@ -28,13 +34,11 @@ def test_gaussian_log_prob_matches_closed_form():
     assert family.log_prob(params, actions).item() == pytest.approx(expected, rel=1e-10)
 
 
-def test_gaussian_initial_std_and_mode():
+def test_gaussian_initial_std():
     family = GaussianFamily(3)
     bias = family.initial_raw_bias({"init_std": 0.3})
     params = family.distribution_params(bias.expand(1, 1, -1))
     assert th.allclose(params["std"], th.full((1, 1, 3), 0.3), atol=1e-6)
-    params = {"mean": th.tensor([[[0.4, 1.7, -2.0]]]), "std": th.ones(1, 1, 3)}
-    assert th.allclose(family.mode(params), th.tensor([[[0.4, 1.0, -1.0]]]))
 
 
 def test_gaussian_kl_matches_closed_form():
@@ -43,6 +47,14 @@ def test_gaussian_kl_matches_closed_form():
     q = {"mean": th.tensor([[[-0.5]]]), "std": th.tensor([[[1.3]]])}
     expected = math.log(1.3 / 0.7) + (0.7**2 + 0.7**2) / (2 * 1.3**2) - 0.5
     assert family.kl_divergence(p, q).item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_gaussian_kl_is_per_action_dimension():
+    family = GaussianFamily(2)
+    p = {"mean": th.tensor([[[0.0, 0.0]]]), "std": th.tensor([[[1.0, 1.0]]])}
+    q = {"mean": th.tensor([[[0.0, 2.0]]]), "std": th.tensor([[[1.0, 1.0]]])}
+    # Only the second dimension moved: mean shift 2 at unit std is KL 2 there and 0 in the first.
+    assert family.kl_divergence(p, q)[0, 0].tolist() == pytest.approx([0.0, 2.0], abs=1e-6)
 
 
 @pytest.mark.parametrize("a, b", [(2.0, 3.0), (1.0, 1.0), (0.5, 2.0), (4.0, 0.7), (0.4, 0.6)])
@@ -62,20 +74,36 @@ def test_kumaraswamy_log_prob_matches_closed_form_and_integrates_to_one(a, b):
     assert total == pytest.approx(1.0, abs=2e-3)
 
 
-def test_kumaraswamy_log_prob_is_finite_at_and_beyond_the_edges():
+def test_kumaraswamy_log_prob_is_finite_at_the_edges_and_floored_beyond_them():
     a, b = th.tensor(2.0), th.tensor(5.0)
     values = kumaraswamy_log_prob(th.tensor([0.0, 1e-8, 1.0 - 1e-8, 1.0]), a, b)
     assert th.isfinite(values).all()
     family = KumaraswamyFamily(1)
-    params = {"a": th.tensor([[[2.0]]]), "b": th.tensor([[[3.0]]])}
-    assert th.isfinite(family.log_prob(params, th.tensor([[[-4.0]], [[1.0]], [[7.0]]]))).all()
+    params = {"a": th.tensor([[[0.4]]], requires_grad=True), "b": th.tensor([[[3.0]]], requires_grad=True)}
+    values = family.log_prob(params, th.tensor([[[-4.0]], [[1.0]], [[-1.0]], [[1.2]]]))
+    assert th.isfinite(values).all()
+    assert values[0, [0, 3], 0].tolist() == pytest.approx([LOG_DENSITY_FLOOR] * 2)
+    # Outside the box the density is the constant floor: no gradient reaches a or b from there.
+    values[0, 0, 0].backward()
+    assert params["a"].grad.abs().item() == 0.0 and params["b"].grad.abs().item() == 0.0
 
 
-@pytest.mark.parametrize("a, b", [(2.0, 3.0), (5.0, 2.0), (1.5, 4.0), (0.7, 3.0), (3.0, 0.8)])
-def test_kumaraswamy_mode_is_the_density_argmax(a, b):
+def test_kumaraswamy_log_prob_keeps_its_precision_next_to_the_upper_edge():
+    # 1 - x is tiny here: computing log(1 - x^a) from x itself would lose it, from 1 - y it does not.
+    family = KumaraswamyFamily(1)
+    a, b = 2.0, 0.5
+    params = {"a": th.tensor([[[a]]]), "b": th.tensor([[[b]]])}
+    y = 1.0 - 2.0**-20  # exact in float32
+    x = (y + 1.0) / 2.0
+    expected = math.log(a * b) + (a - 1) * math.log(x) + (b - 1) * math.log(1 - x**a) - math.log(2)
+    assert family.log_prob(params, th.tensor([[[y]]])).item() == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize("a, b", [(2.0, 3.0), (5.0, 2.0), (1.5, 4.0), (1.2, 1.3)])
+def test_kumaraswamy_density_mode_is_the_density_argmax(a, b):
     grid = th.linspace(1e-5, 1 - 1e-5, 200_001, dtype=DOUBLE)
     brute_force = grid[kumaraswamy_log_prob(grid, th.tensor(a, dtype=DOUBLE), th.tensor(b, dtype=DOUBLE)).argmax()]
-    assert kumaraswamy_mode(th.tensor(a, dtype=DOUBLE), th.tensor(b, dtype=DOUBLE)).item() == pytest.approx(
+    assert kumaraswamy_density_mode(th.tensor(a, dtype=DOUBLE), th.tensor(b, dtype=DOUBLE)).item() == pytest.approx(
         brute_force.item(), abs=1e-3
     )
 
@@ -90,18 +118,52 @@ def test_kumaraswamy_samples_match_the_analytic_mean():
     assert samples.min() >= -1 and samples.max() <= 1
 
 
+CONCENTRATIONS = [0.2, 0.25, 0.5, 1.0, 2.0, 5.0]
+
+
+@pytest.mark.parametrize("a_p", CONCENTRATIONS)
+@pytest.mark.parametrize("a_q", CONCENTRATIONS)
+def test_kumaraswamy_kl_matches_the_closed_form_at_b_one(a_p, a_q):
+    # With b = 1, x = u^(1/a_p) and E_p[log x] = -1/a_p, so KL = log(a_p / a_q) - (a_p - a_q) / a_p.
+    expected = math.log(a_p / a_q) - (a_p - a_q) / a_p
+    one = th.tensor(1.0)
+    actual = kumaraswamy_kl_divergence(th.tensor(a_p), one, th.tensor(a_q), one).item()
+    assert actual == pytest.approx(expected, rel=0.01, abs=1e-7)
+
+
+def _mpmath_kumaraswamy_kl(a_p: float, b_p: float, a_q: float, b_q: float) -> float:
+    mpmath = pytest.importorskip("mpmath")
+    mpmath.mp.dps = 30
+    a_p, b_p, a_q, b_q = (mpmath.mpf(v) for v in (a_p, b_p, a_q, b_q))
+
+    def log_density(x, a, b):
+        return mpmath.log(a * b) + (a - 1) * mpmath.log(x) + (b - 1) * mpmath.log(1 - x**a)
+
+    def integrand(x):
+        if x <= 0 or x**a_p >= 1 or x**a_q >= 1:
+            return mpmath.mpf(0)  # nodes rounded onto an end: mass below 1e-25
+        return mpmath.exp(log_density(x, a_p, b_p)) * (log_density(x, a_p, b_p) - log_density(x, a_q, b_q))
+
+    # In x, with 30 digits and the ends split off: independent of our quantile-space rule.
+    return float(mpmath.quad(integrand, [0, mpmath.mpf("1e-12"), 0.01, 0.5, 0.99, 1 - mpmath.mpf("1e-12"), 1]))
+
+
 @pytest.mark.parametrize(
-    "p, q", [((2.0, 3.0), (2.5, 2.0)), ((1.0, 1.0), (1.5, 1.2)), ((0.6, 2.0), (1.0, 1.0)), ((3.0, 4.0), (3.0, 4.0))]
+    "p, q",
+    [
+        ((0.2, 0.2), (0.25, 0.3)),
+        ((0.2, 5.0), (5.0, 0.2)),
+        ((0.5, 2.0), (1.0, 1.0)),
+        ((2.0, 3.0), (2.5, 2.0)),
+        ((5.0, 5.0), (4.0, 5.0)),
+        ((1.0, 0.3), (1.0, 0.35)),
+        ((3.0, 0.2), (0.2, 3.0)),
+    ],
 )
-def test_kumaraswamy_kl_matches_monte_carlo(p, q):
-    generator = th.Generator().manual_seed(1)
-    u = th.rand(2_000_000, generator=generator, dtype=DOUBLE)
-    a_p, b_p, a_q, b_q = (th.tensor(v, dtype=DOUBLE) for v in (*p, *q))
-    x = (1 - (1 - u) ** (1 / b_p)) ** (1 / a_p)
-    monte_carlo = (kumaraswamy_log_prob(x, a_p, b_p) - kumaraswamy_log_prob(x, a_q, b_q)).mean().item()
-    quadrature = kumaraswamy_kl_divergence(a_p, b_p, a_q, b_q).item()
-    assert quadrature == pytest.approx(monte_carlo, abs=2e-3 + 0.02 * abs(monte_carlo))
-    assert quadrature >= -1e-9
+def test_kumaraswamy_kl_matches_a_high_precision_integral(p, q):
+    expected = _mpmath_kumaraswamy_kl(*p, *q)
+    actual = kumaraswamy_kl_divergence(*(th.tensor(v) for v in (*p, *q))).item()
+    assert actual == pytest.approx(expected, rel=0.01)
 
 
 def test_kumaraswamy_initial_concentration():
@@ -148,9 +210,10 @@ def test_discrete_sampling_frequencies_and_mode(family):
     centres = np.linspace(-1, 1, family.n_bins)
     probabilities = family.bin_log_probs(params).exp()[0, 0].numpy()
     for dim in range(2):
-        counts = np.array([(samples[0, :, 0, dim].numpy() == c).mean() for c in centres.astype(np.float64)])
+        values = samples[0, :, 0, dim].numpy()
+        counts = np.array([(np.abs(values - c) <= family.ball_radius).mean() for c in centres])
         np.testing.assert_allclose(counts, probabilities[dim], atol=0.015)
-        assert family.mode(params)[0, 0, dim].item() == pytest.approx(centres[probabilities[dim].argmax()])
+        assert family.mode(params, 0.1)[0, 0, dim].item() == pytest.approx(centres[probabilities[dim].argmax()])
 
 
 @pytest.mark.parametrize("family", _discrete_families())
@@ -158,12 +221,12 @@ def test_discrete_kl_matches_brute_force(family):
     p = _params(family, th.randn(1, 3, family.raw_output_dim))
     q = _params(family, th.randn(1, 3, family.raw_output_dim))
     log_p, log_q = family.bin_log_probs(p), family.bin_log_probs(q)
-    brute_force = np.zeros(3)
+    brute_force = np.zeros((3, 2))
     for state in range(3):
         for dim in range(2):
             for k in range(family.n_bins):
                 pk = math.exp(log_p[0, state, dim, k])
-                brute_force[state] += pk * (log_p[0, state, dim, k] - log_q[0, state, dim, k]).item() / 2
+                brute_force[state, dim] += pk * (log_p[0, state, dim, k] - log_q[0, state, dim, k]).item()
     np.testing.assert_allclose(family.kl_divergence(p, q)[0].numpy(), brute_force, rtol=1e-9)
 
 
@@ -174,9 +237,70 @@ ALL_FAMILIES = [GaussianFamily(3), KumaraswamyFamily(3), CategoricalFamily(3, 5,
 def test_every_kl_is_zero_at_identical_parameters_and_positive_otherwise(family):
     p = _params(family, th.randn(2, 16, family.raw_output_dim))
     q = _params(family, th.randn(2, 16, family.raw_output_dim))
-    assert th.allclose(family.kl_divergence(p, p), th.zeros(2, 16, dtype=DOUBLE), atol=1e-9)
+    assert th.allclose(family.kl_divergence(p, p), th.zeros(2, 16, 3, dtype=DOUBLE), atol=1e-9)
     assert (family.kl_divergence(p, q) >= -1e-9).all()
     for name in family.parameter_names:
         decoupled = dict(p)
         decoupled[name] = q[name]
         assert (family.kl_divergence(p, decoupled) >= -1e-9).all()
+
+
+def _brute_force_clipped_mode(samples: np.ndarray, edge_width: float, interior_mode: float) -> float:
+    """The rule of ``ComponentFamily.mode`` applied to sample frequencies of the clipped action."""
+    clipped = np.clip(samples, -1.0, 1.0)
+    lower, upper = (clipped <= -1 + edge_width).mean(), (clipped >= 1 - edge_width).mean()
+    if 1 - lower - upper >= max(lower, upper):
+        return interior_mode
+    return 1.0 if upper >= lower else -1.0
+
+
+@pytest.mark.parametrize(
+    "mean, std, expected",
+    [
+        (0.4, 0.2, 0.4),  # narrow: its mean
+        (1.7, 0.2, 1.0),  # mean beyond the box: the edge it is clipped to
+        (0.0, 1.0, 0.0),  # the initial spread still acts mostly inside
+        (0.5, 3.0, 1.0),  # wide: clipped mostly to the edges, more often to the upper one
+        (-0.2, 5.0, -1.0),
+    ],
+)
+def test_gaussian_mode_is_the_most_likely_clipped_action(mean, std, expected):
+    family = GaussianFamily(1)
+    params = {"mean": th.tensor([[[mean]]], dtype=DOUBLE), "std": th.tensor([[[std]]], dtype=DOUBLE)}
+    samples = np.random.default_rng(0).normal(mean, std, 400_000)
+    assert _brute_force_clipped_mode(samples, 0.1, float(np.clip(mean, -1, 1))) == pytest.approx(expected)
+    assert family.mode(params, 0.1).item() == pytest.approx(expected)
+    # and the masses it compares, in closed form
+    assert norm.sf(0.9, mean, std) == pytest.approx((samples >= 0.9).mean(), abs=3e-3)
+
+
+@pytest.mark.parametrize(
+    "a, b, expected",
+    [
+        (0.3, 0.8, -1.0),  # U-shaped, heavier at the lower edge
+        (0.8, 0.3, 1.0),  # U-shaped, heavier at the upper edge
+        (0.5, 0.5, None),  # symmetric U: the edges tie, either is an action it takes
+        (1.0, 1.0, 0.0),  # uniform: its median
+        (2.0, 3.0, None),  # unimodal: the interior mode
+        (0.9, 4.0, -1.0),  # J-shaped: the density is largest at the lower edge
+        (3.0, 1.0, 1.0),
+    ],
+)
+def test_kumaraswamy_mode_is_an_action_it_takes(a, b, expected):
+    family = KumaraswamyFamily(1)
+    params = {"a": th.tensor([[[a]]], dtype=DOUBLE), "b": th.tensor([[[b]]], dtype=DOUBLE)}
+    mode = family.mode(params, 0.1).item()
+    u = np.random.default_rng(0).uniform(size=400_000)
+    samples = 2 * (1 - (1 - u) ** (1 / b)) ** (1 / a) - 1
+    if a == b and a < 1:
+        assert abs(mode) == 1.0
+        return
+    if expected is not None:
+        assert mode == pytest.approx(expected, abs=1e-9)
+    if a < 1 and b < 1:
+        # Brute force: the edge whose ball holds more of the samples.
+        assert mode == (1.0 if (samples >= 0.9).mean() > (samples <= -0.9).mean() else -1.0)
+    elif not (a == 1 and b == 1):
+        grid = th.linspace(-1, 1, 200_001, dtype=DOUBLE)[1:-1].view(1, -1, 1)
+        densities = family.log_prob(params, grid)[0]
+        assert mode == pytest.approx(grid.flatten()[densities.argmax()].item(), abs=2e-3)

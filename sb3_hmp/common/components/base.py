@@ -57,17 +57,24 @@ class ComponentFamily(ABC):
         """
 
     @abstractmethod
-    def mode(self, params: DistributionParams) -> th.Tensor:
+    def mode(self, params: DistributionParams, edge_width: float) -> th.Tensor:
         """
-        :return: The most likely action of each component, shape [G, B, D], inside [-1, 1].
+        The most likely action of each component, per dimension, as the environment receives it (clipped to the box):
+        an edge of the box when the edge ball of width ``edge_width`` there holds more probability than the rest of the
+        box, else the density's interior mode (``edge_or_interior_mode``); the most likely bin for discrete families.
+
+        :param params: Parameters of G components for B states.
+        :param edge_width: Width of the edge balls, in action units (the pseudo-densities' radius).
+        :return: Shape [G, B, D], inside [-1, 1].
         """
 
     @abstractmethod
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
         """
-        KL(p || q) between the per-dimension distributions, averaged over action dimensions.
+        KL(p || q) of every action dimension's distribution (each dimension has its own trust region, as in Acme's
+        ``per_dim_constraining``).
 
-        :return: Shape [G, B].
+        :return: Shape [G, B, D].
         """
 
     def initial_raw_bias(self, spec: dict) -> th.Tensor:
@@ -78,6 +85,22 @@ class ComponentFamily(ABC):
         :return: Shape [raw_output_dim].
         """
         return th.zeros(self.raw_output_dim)
+
+
+def edge_or_interior_mode(lower_mass: th.Tensor, upper_mass: th.Tensor, interior_mode: th.Tensor) -> th.Tensor:
+    """
+    Per dimension, the most likely of three outcomes of an action clipped to [-1, 1]: the lower edge ball, the upper
+    edge ball, or the rest of the box, where the density's own mode stands for it.
+
+    :param lower_mass: P(a <= -1 + width), any shape.
+    :param upper_mass: P(a >= 1 - width), same shape.
+    :param interior_mode: The density's mode, same shape (clamped into the box).
+    :return: -1, +1 or the interior mode, element-wise.
+    """
+    interior_mass = 1.0 - lower_mass - upper_mass
+    edge = th.where(upper_mass >= lower_mass, th.ones_like(interior_mode), -th.ones_like(interior_mode))
+    edge_mass = th.maximum(lower_mass, upper_mass)
+    return th.where(interior_mass >= edge_mass, interior_mode.clamp(-1.0, 1.0), edge)
 
 
 def with_online_parameter(target: DistributionParams, online: DistributionParams, name: str) -> DistributionParams:

@@ -1,4 +1,4 @@
-"""Shared maths of the discrete families: categorical sampling and KL, and scoring through eq. (9)."""
+"""Shared maths of the discrete families: sampling and scoring through eq. (9), and the categorical KL."""
 
 from abc import abstractmethod
 from typing import ClassVar
@@ -7,13 +7,15 @@ import torch as th
 
 from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
 from sb3_hmp.common.mixture import categorical_kl_divergence
-from sb3_hmp.common.pseudo_density import bin_centres, log_pseudo_density
+from sb3_hmp.common.pseudo_density import bin_centres, log_pseudo_density, sample_in_balls
 
 
 class DiscreteFamily(ComponentFamily):
     """
     Independent categorical distributions per action dimension over ``n_bins`` centres evenly spaced on [-1, 1].
-    Continuous actions are scored with the pseudo-density of eq. (9) of radius ``ball_radius``.
+    Continuous actions are scored with the pseudo-density of eq. (9) of radius ``ball_radius``, and samples are drawn
+    from that same density (a bin, then a uniform point of its ball inside the box), so that the mixture samples
+    from the density it scores (``sb3_hmp.common.pseudo_density``).
 
     :param action_dim: Number of action dimensions D.
     :param n_bins: Number of bins K (>= 2; 2 is bang-bang).
@@ -45,11 +47,12 @@ class DiscreteFamily(ComponentFamily):
             bin_log_probs = self.bin_log_probs(params)
             gumbel = -th.log(-th.log(th.rand((n_samples, *bin_log_probs.shape), device=bin_log_probs.device)))
             indices = (bin_log_probs + gumbel).argmax(-1)  # [N, G, B, D]
-            return self.centres(bin_log_probs)[indices].transpose(0, 1)
+            return sample_in_balls(self.centres(bin_log_probs)[indices], self.ball_radius).transpose(0, 1)
 
-    def mode(self, params: DistributionParams) -> th.Tensor:
+    def mode(self, params: DistributionParams, edge_width: float = 0.0) -> th.Tensor:
+        # Bins are atoms of probability already: the most likely one is the mode, whatever the edge width.
         bin_log_probs = self.bin_log_probs(params)
         return self.centres(bin_log_probs)[bin_log_probs.argmax(-1)]
 
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
-        return categorical_kl_divergence(self.bin_log_probs(params_p), self.bin_log_probs(params_q)).mean(-1)
+        return categorical_kl_divergence(self.bin_log_probs(params_p), self.bin_log_probs(params_q))

@@ -5,7 +5,14 @@ from typing import ClassVar
 import torch as th
 from torch.distributions import Normal, kl_divergence
 
-from sb3_hmp.common.components.base import ComponentFamily, DistributionParams, mean_and_std, mean_and_std_initial_bias
+from sb3_hmp.common.components.base import (
+    ComponentFamily,
+    DistributionParams,
+    edge_or_interior_mode,
+    mean_and_std,
+    mean_and_std_initial_bias,
+)
+from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS
 
 MIN_STD = 1e-4
 
@@ -43,8 +50,12 @@ class GaussianFamily(ComponentFamily):
         with th.no_grad():
             return self._normal(params).sample((n_samples,)).transpose(0, 1)
 
-    def mode(self, params: DistributionParams) -> th.Tensor:
-        return params["mean"].clamp(-1.0, 1.0)
+    def mode(self, params: DistributionParams, edge_width: float = DEFAULT_BALL_RADIUS) -> th.Tensor:
+        # A wide Gaussian acts mostly at the edges once clipped: its mean is then not an action it takes.
+        normal = self._normal(params)
+        lower_mass = normal.cdf(th.full_like(params["mean"], -1.0 + edge_width))
+        upper_mass = 1.0 - normal.cdf(th.full_like(params["mean"], 1.0 - edge_width))
+        return edge_or_interior_mode(lower_mass, upper_mass, params["mean"])
 
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
-        return kl_divergence(self._normal(params_p), self._normal(params_q)).mean(-1)
+        return kl_divergence(self._normal(params_p), self._normal(params_q))

@@ -5,6 +5,7 @@ Written by hand because ``torch.distributions.Kumaraswamy`` (torch 2.15) swaps a
 parameters) and returns -inf or NaN log-probs at the edges of the support; it also has no KL between two Kumaraswamys.
 """
 
+import math
 from functools import lru_cache
 from typing import ClassVar
 
@@ -13,26 +14,52 @@ import torch as th
 from torch.nn import functional as F
 
 from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
+from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS, LOG_DENSITY_FLOOR
 from sb3_hmp.common.utils import inverse_softplus
 
 MIN_CONCENTRATION = 0.2
-# Distance kept from the edges of (0, 1) so logs and powers stay finite in float32.
+# Distance kept from the edges of (0, 1) when sampling, so that a sample's log stays finite.
 EDGE_EPSILON = 1e-6
-N_QUADRATURE_NODES = 64
+# Tanh-sinh quadrature of the KL: step and half-width in t. The rule converges double-exponentially even with the
+# logarithmic end singularities of the integrand; 57 nodes keep the error below 1e-4 relative over a, b in [0.2, 5].
+QUADRATURE_STEP = 1.0 / 8.0
+QUADRATURE_HALF_WIDTH = 3.5
+_LOG_HALF = -math.log(2.0)
+
+
+def log1mexp(z: th.Tensor) -> th.Tensor:
+    """:return: log(1 - exp(z)) for z < 0, accurate at both ends (Maechler's two branches)."""
+    # Each branch sees only inputs of its own side, so the branch th.where drops cannot put an inf into the gradient.
+    far, near = z.clamp(max=_LOG_HALF), z.clamp(min=_LOG_HALF)
+    return th.where(z < _LOG_HALF, th.log1p(-th.exp(far)), th.log(-th.expm1(near)))
+
+
+def kumaraswamy_log_prob_from_logs(log_x: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
+    """
+    log f(x) = log a + log b + (a - 1) log x + (b - 1) log(1 - x^a), from log x, so that no point near an edge loses
+    precision to ``1 - x``.
+
+    :param log_x: log x for points x in (0, 1).
+    :param a: First concentration (> 0), broadcastable with ``log_x``.
+    :param b: Second concentration (> 0), broadcastable with ``log_x``.
+    :return: Element-wise log-density.
+    """
+    return a.log() + b.log() + (a - 1.0) * log_x + (b - 1.0) * log1mexp(a * log_x)
 
 
 def kumaraswamy_log_prob(x: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
     """
-    log f(x) = log a + log b + (a - 1) log x + (b - 1) log(1 - x^a), stable at the edges of (0, 1).
-
-    :param x: Points in [0, 1] (clamped away from the edges by ``EDGE_EPSILON``).
-    :param a: First concentration (> 0), broadcastable with ``x``.
-    :param b: Second concentration (> 0), broadcastable with ``x``.
-    :return: Element-wise log-density.
+    :param x: Points in (0, 1); the ends are clamped to the nearest representable interior points.
+    :return: The element-wise log-density of Kumaraswamy(a, b) at ``x``.
     """
-    log_x = x.clamp(EDGE_EPSILON, 1.0 - EDGE_EPSILON).log()
-    log_one_minus_x_pow_a = th.log1p(-th.exp(a * log_x).clamp(max=1.0 - EDGE_EPSILON))
-    return a.log() + b.log() + (a - 1.0) * log_x + (b - 1.0) * log_one_minus_x_pow_a
+    tiny = th.finfo(x.dtype).tiny
+    log_x = th.where(x < 0.5, x.clamp(min=tiny).log(), th.log1p((x - 1.0).clamp(max=-th.finfo(x.dtype).eps / 2)))
+    return kumaraswamy_log_prob_from_logs(log_x, a, b)
+
+
+def kumaraswamy_cdf(x: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
+    """:return: F(x) = 1 - (1 - x^a)^b for x in [0, 1]."""
+    return 1.0 - (1.0 - x.clamp(0.0, 1.0).pow(a)).pow(b)
 
 
 def kumaraswamy_quantile(u: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
@@ -46,47 +73,57 @@ def kumaraswamy_quantile(u: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
     return th.exp(th.log(-th.expm1(th.log1p(-u) / b)) / a)
 
 
-def kumaraswamy_mode(a: th.Tensor, b: th.Tensor) -> th.Tensor:
+def kumaraswamy_density_mode(a: th.Tensor, b: th.Tensor) -> th.Tensor:
     """
-    ((a - 1) / (ab - 1))^(1/a) when a, b > 1; the edge where the density is unbounded or largest when one of them is
-    <= 1; the median when both are <= 1 (uniform or U-shaped, with no single interior mode).
+    The argmax of the density: ((a - 1) / (ab - 1))^(1/a) when a, b > 1, the edge 0 when a <= 1 < b and 1 when
+    b <= 1 < a. A uniform density (a = b = 1) gives its median, 1/2. U-shaped densities (a, b <= 1, not both 1) are
+    unbounded at both edges: they give NaN here, and ``KumaraswamyFamily.mode`` picks the heavier edge.
     """
     interior = ((a - 1.0).clamp(min=0.0) / (a * b - 1.0).clamp(min=EDGE_EPSILON)).pow(1.0 / a)
-    median = (1.0 - 2.0 ** (-1.0 / b)).pow(1.0 / a)
-    mode = th.where((a > 1.0) & (b > 1.0), interior, median)
+    mode = th.where((a > 1.0) & (b > 1.0), interior, th.full_like(interior, th.nan))
     mode = th.where((a <= 1.0) & (b > 1.0), th.zeros_like(mode), mode)
-    return th.where((a > 1.0) & (b <= 1.0), th.ones_like(mode), mode)
+    mode = th.where((a > 1.0) & (b <= 1.0), th.ones_like(mode), mode)
+    return th.where((a == 1.0) & (b == 1.0), th.full_like(mode, 0.5), mode)
 
 
 @lru_cache(maxsize=8)
-def _gauss_legendre_unit_interval(n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
-    nodes, weights = np.polynomial.legendre.leggauss(n_nodes)
-    return (nodes + 1.0) / 2.0, weights / 2.0
-
-
-def kumaraswamy_kl_divergence(
-    a_p: th.Tensor, b_p: th.Tensor, a_q: th.Tensor, b_q: th.Tensor, n_nodes: int = N_QUADRATURE_NODES
-) -> th.Tensor:
+def _tanh_sinh_unit_interval(step: float, half_width: float) -> tuple[np.ndarray, np.ndarray]:
     """
-    KL(Kuma(a_p, b_p) || Kuma(a_q, b_q)), which has no closed form, by Gauss-Legendre quadrature in the quantile space
-    of p: KL = int_0^1 [log p(F_p^-1(u)) - log q(F_p^-1(u))] du. The integrand there has at most logarithmic
-    singularities at the ends, where quadrature in x would face the x^(a-1) singularity of the density.
-
-    :return: Element-wise KL, broadcast shape of the parameters.
+    :return: log(1 - u) at the nodes u of the tanh-sinh rule on (0, 1), and the weights.
     """
-    nodes_np, weights_np = _gauss_legendre_unit_interval(n_nodes)
-    nodes = th.as_tensor(nodes_np, dtype=a_p.dtype, device=a_p.device)
-    weights = th.as_tensor(weights_np, dtype=a_p.dtype, device=a_p.device)
-    a_p, b_p, a_q, b_q = (t.unsqueeze(-1) for t in (a_p, b_p, a_q, b_q))
-    x = kumaraswamy_quantile(nodes, a_p, b_p)
-    log_ratio = kumaraswamy_log_prob(x, a_p, b_p) - kumaraswamy_log_prob(x, a_q, b_q)
-    return (log_ratio * weights).sum(-1)
+    t = np.arange(-half_width, half_width + step / 2, step)
+    s = np.pi / 2 * np.sinh(t)
+    # u = 1 / (1 + exp(-2s)); both logs are formed without computing 1 - u.
+    log_u, log_one_minus_u = -np.logaddexp(0.0, -2.0 * s), -np.logaddexp(0.0, 2.0 * s)
+    weights = step * (np.pi / 2) * np.cosh(t) * 2.0 * np.exp(log_u + log_one_minus_u)
+    return log_one_minus_u, weights
+
+
+def kumaraswamy_kl_divergence(a_p: th.Tensor, b_p: th.Tensor, a_q: th.Tensor, b_q: th.Tensor) -> th.Tensor:
+    """
+    KL(Kuma(a_p, b_p) || Kuma(a_q, b_q)), which has no closed form, as an integral over the quantiles u of p:
+    KL = int_0^1 [log p(x(u)) - log q(x(u))] du, with x(u) = F_p^-1(u). Along u, log(1 - x^a_p) = log(1 - u) / b_p
+    exactly and log x follows from it, so the integrand is evaluated in log space, in float64, with no clamping; its
+    end singularities are logarithmic, which tanh-sinh quadrature integrates to near machine precision.
+
+    :return: Element-wise KL, broadcast shape of the parameters, in their dtype.
+    """
+    log_one_minus_u_np, weights_np = _tanh_sinh_unit_interval(QUADRATURE_STEP, QUADRATURE_HALF_WIDTH)
+    log_one_minus_u = th.as_tensor(log_one_minus_u_np, dtype=th.float64, device=a_p.device)
+    weights = th.as_tensor(weights_np, dtype=th.float64, device=a_p.device)
+    a_p64, b_p64, a_q64, b_q64 = (t.to(th.float64).unsqueeze(-1) for t in (a_p, b_p, a_q, b_q))
+    log_one_minus_x_pow_a = log_one_minus_u / b_p64
+    log_x = log1mexp(log_one_minus_x_pow_a) / a_p64
+    log_p = a_p64.log() + b_p64.log() + (a_p64 - 1.0) * log_x + (b_p64 - 1.0) * log_one_minus_x_pow_a
+    log_q = kumaraswamy_log_prob_from_logs(log_x, a_q64, b_q64)
+    return ((log_p - log_q) * weights).sum(-1).to(a_p.dtype)
 
 
 class KumaraswamyFamily(ComponentFamily):
     """
     Kumaraswamy(a, b) per dimension on [0, 1], mapped affinely to [-1, 1] (y = 2x - 1, log p_Y = log p_X - log 2).
-    a, b = softplus(raw) + MIN_CONCENTRATION, both initialized at ``init_concentration`` (1.0 is uniform).
+    a, b = softplus(raw) + MIN_CONCENTRATION, both initialized at ``init_concentration`` (1.0 is uniform). Outside
+    [-1, 1] a dimension scores ``LOG_DENSITY_FLOOR`` (the mixture's common measure, see ``sb3_hmp.common.pseudo_density``).
     """
 
     parameter_names: ClassVar[tuple[str, ...]] = ("a", "b")
@@ -103,9 +140,20 @@ class KumaraswamyFamily(ComponentFamily):
         return th.full((self.raw_output_dim,), inverse_softplus(spec["init_concentration"] - MIN_CONCENTRATION))
 
     def log_prob(self, params: DistributionParams, actions: th.Tensor) -> th.Tensor:
-        x = (actions.unsqueeze(0) + 1.0) / 2.0
+        actions = actions.unsqueeze(0)
+        inside = actions.abs() <= 1.0
+        # log x from whichever of 1 + y and 1 - y is exact in floating point; points outside the box get a harmless
+        # interior value before the floor replaces them (so no inf reaches the gradient).
+        half_distance_up, half_distance_down = (1.0 + actions) / 2.0, (1.0 - actions) / 2.0
+        tiny, half_eps = th.finfo(actions.dtype).tiny, th.finfo(actions.dtype).eps / 2
+        log_x = th.where(
+            actions < 0.0,
+            half_distance_up.clamp(min=tiny, max=0.5).log(),
+            th.log1p(-half_distance_down.clamp(min=half_eps, max=0.5)),
+        )
         a, b = params["a"].unsqueeze(1), params["b"].unsqueeze(1)
-        return (kumaraswamy_log_prob(x, a, b) - np.log(2.0)).sum(-1)
+        log_density = kumaraswamy_log_prob_from_logs(log_x, a, b) + _LOG_HALF
+        return th.where(inside, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR)).sum(-1)
 
     def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
         with th.no_grad():
@@ -113,9 +161,17 @@ class KumaraswamyFamily(ComponentFamily):
             u = th.rand((a.shape[0], n_samples, *a.shape[2:]), dtype=a.dtype, device=a.device)
             return 2.0 * kumaraswamy_quantile(u, a, b) - 1.0
 
-    def mode(self, params: DistributionParams) -> th.Tensor:
-        return 2.0 * kumaraswamy_mode(params["a"], params["b"]) - 1.0
+    def mode(self, params: DistributionParams, edge_width: float = DEFAULT_BALL_RADIUS) -> th.Tensor:
+        # The density's argmax; a U-shaped density has one at each edge, and the edge ball holding more mass wins
+        # (its median, in the low-density middle, is an action the policy rarely takes).
+        a, b = params["a"], params["b"]
+        edge_width_x = edge_width / 2.0  # the width of an edge ball in x = (y + 1) / 2
+        lower_mass = kumaraswamy_cdf(th.full_like(a, edge_width_x), a, b)
+        upper_mass = 1.0 - kumaraswamy_cdf(th.full_like(a, 1.0 - edge_width_x), a, b)
+        heavier_edge = th.where(upper_mass > lower_mass, th.ones_like(a), th.zeros_like(a))
+        density_mode = kumaraswamy_density_mode(a, b)
+        return 2.0 * th.where(th.isnan(density_mode), heavier_edge, density_mode) - 1.0
 
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
         # KL is invariant under the affine map to [-1, 1].
-        return kumaraswamy_kl_divergence(params_p["a"], params_p["b"], params_q["a"], params_q["b"]).mean(-1)
+        return kumaraswamy_kl_divergence(params_p["a"], params_p["b"], params_q["a"], params_q["b"])
