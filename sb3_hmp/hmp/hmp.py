@@ -86,6 +86,9 @@ class HMP(OffPolicyAlgorithm):
     :param retrace_lambda: Trace coefficient lambda of Retrace: 0.95 (Acme JAX).
     :param epsilon: KL bound of the E-step (eq. 3): 0.1 (Acme).
     :param epsilon_selector: KL bound of the selector: 5e-3 (ours; the paper's value is not public).
+    :param kl_per_action_dim: One trust region (and Lagrange multiplier) per action dimension of every component
+        parameter, so that no dimension can take the whole budget: True (Acme's ``per_dim_constraining``). False
+        bounds the KL averaged over action dimensions.
     :param epsilon_penalty: KL bound of the action penalty: 1e-3 (Acme).
     :param action_penalty: Penalize continuous samples outside [-1, 1] in the MO-MPO style: True (Acme).
     :param initial_temperature: Initial eta: 10 (Acme).
@@ -129,6 +132,7 @@ class HMP(OffPolicyAlgorithm):
         retrace_lambda: float = 0.95,
         epsilon: float = 0.1,
         epsilon_selector: float = 5e-3,
+        kl_per_action_dim: bool = True,
         epsilon_penalty: float = 1e-3,
         action_penalty: bool = True,
         initial_temperature: float = 10.0,
@@ -162,6 +166,8 @@ class HMP(OffPolicyAlgorithm):
             _check_positive(name, locals()[name])
         if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"HMP: batch_size must be a positive integer, got {batch_size!r}.")
+        if not isinstance(kl_per_action_dim, bool):
+            raise ValueError(f"HMP: kl_per_action_dim must be True or False, got {kl_per_action_dim!r}.")
         if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):
             raise ValueError(f"HMP: retrace_lambda must be in [0, 1], got {retrace_lambda!r}. Acme uses 0.95.")
 
@@ -215,6 +221,7 @@ class HMP(OffPolicyAlgorithm):
         self.retrace_lambda = float(retrace_lambda)
         self.epsilon = float(epsilon)
         self.epsilon_selector = float(epsilon_selector)
+        self.kl_per_action_dim = kl_per_action_dim
         self.epsilon_penalty = float(epsilon_penalty)
         self.action_penalty = action_penalty
         self.initial_temperature = float(initial_temperature)
@@ -267,11 +274,17 @@ class HMP(OffPolicyAlgorithm):
         self._create_aliases()
         constraints = self.actor.constraints()
         self.constraint_names = ["selector"] + [name for name, *_ in constraints]
+        # Component constraints come in blocks of one multiplier per action dimension (or one, for the mean KL).
+        self._dims_per_constraint = self.actor.action_dim if self.kl_per_action_dim else 1
+        dims = range(self._dims_per_constraint)
+        self.multiplier_names = ["selector"] + [
+            name if self._dims_per_constraint == 1 else f"{name}[{dim}]" for name, *_ in constraints for dim in dims
+        ]
         initial_multipliers = [self.initial_selector_multiplier] + [
-            DEFAULT_INITIAL_MULTIPLIERS[family][parameter] for _, family, parameter, _ in constraints
+            DEFAULT_INITIAL_MULTIPLIERS[family][parameter] for _, family, parameter, _ in constraints for _ in dims
         ]
         self.constraint_epsilons = th.tensor(
-            [self.epsilon_selector] + [epsilon for *_, epsilon in constraints], device=self.device
+            [self.epsilon_selector] + [epsilon for *_, epsilon in constraints for _ in dims], device=self.device
         )
         self.duals = MPODuals(self.initial_temperature, self.initial_temperature, initial_multipliers).to(self.device)
         self.dual_optimizer = th.optim.Adam(self.duals.parameters(), lr=self.dual_learning_rate)
@@ -453,7 +466,7 @@ class HMP(OffPolicyAlgorithm):
         self.critic.optimizer.step()
 
         # E-step (eqs. 2-5): sample weights and the temperature dual.
-        check_duals(self.duals, self.constraint_names, self._n_updates)
+        check_duals(self.duals, self.multiplier_names, self._n_updates)
         temperature = self.duals.temperature()
         weights = nonparametric_policy_weights(sampled_q, temperature)
         temperature_loss = temperature_dual_loss(sampled_q, temperature, self.epsilon, mask)
@@ -476,10 +489,13 @@ class HMP(OffPolicyAlgorithm):
         log_likelihood_losses = weighted_log_likelihood_loss(
             weights, th.cat([selector_log_probs.unsqueeze(0), component_log_probs]), mask
         )
+        component_kl = (
+            decoupled.kl.transpose(1, 2) if self.kl_per_action_dim else decoupled.kl.mean(-1, keepdim=True).transpose(1, 2)
+        )
         mean_kl = th.cat(
             [
                 masked_mean(MixtureActor.selector_kl(target_next, online_next), mask).unsqueeze(0),
-                masked_mean(decoupled.kl, mask),
+                masked_mean(component_kl, mask).flatten(),  # [P * dims], constraint-major
             ]
         )
         multipliers = self.duals.multipliers()
@@ -522,12 +538,18 @@ class HMP(OffPolicyAlgorithm):
         self.logger.record("train/q_min", float(th.stack(statistics["q_min"]).min()))
         self.logger.record("train/q_max", float(th.stack(statistics["q_max"]).max()))
         for group, values in (
-            ("lambda", means["multipliers"]),
-            ("kl_over_epsilon", means["kl_relative"]),
+            # Per-dimension constraints are summarized per parameter: the mean multiplier, and the tightest KL.
+            ("lambda", self._per_constraint(means["multipliers"], np.mean)),
+            ("kl_over_epsilon", self._per_constraint(means["kl_relative"], np.max)),
             ("selector_activation", means["selector_activation"]),
         ):
             for key, value in zip(self._log_keys[group], values, strict=True):
                 self.logger.record(key, float(value))
+
+    def _per_constraint(self, values: np.ndarray, reduce: Any) -> np.ndarray:
+        """:return: One value per constraint name: the selector's, then ``reduce`` over each block of dimensions."""
+        blocks = values[1:].reshape(-1, self._dims_per_constraint)
+        return np.concatenate([values[:1], reduce(blocks, axis=1)])
 
     def learn(
         self: SelfHMP,

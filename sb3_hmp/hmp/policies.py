@@ -110,7 +110,7 @@ class DecoupledTerms:
 
     target_log_probs: th.Tensor  # [M, N, B]
     log_probs: th.Tensor  # [P, N, B]
-    kl: th.Tensor  # [P, B]
+    kl: th.Tensor  # [P, B, D]
     component_index: th.Tensor  # [P]
 
 
@@ -144,6 +144,7 @@ class MixtureActor(nn.Module):
         super().__init__()
         self.features_extractor = features_extractor
         self.action_dim = action_dim
+        self.ball_radius = ball_radius
         keys: dict[tuple, list[int]] = {}
         for index, spec in enumerate(component_specs):
             keys.setdefault(group_key(spec), []).append(index)
@@ -254,13 +255,14 @@ class MixtureActor(nn.Module):
             index = chosen.unsqueeze(0).unsqueeze(-1).expand(1, *all_samples.shape[1:])
             return all_samples.gather(0, index).squeeze(0), chosen
 
-    def mode(self, mixture: MixtureDistribution) -> tuple[th.Tensor, th.Tensor]:
+    def component_modes(self, mixture: MixtureDistribution) -> th.Tensor:
         """
-        :return: The mode of the component the selector ranks highest [B, D], and that component's index [B].
+        :return: Every component's most likely action once clipped to the box (``ComponentFamily.mode``, with edge
+            balls as wide as the pseudo-densities' radius), shape [M, B, D].
         """
-        modes = th.cat([family.mode(params) for family, params in zip(self.families, mixture.group_params, strict=True)])
-        best = mixture.selector_log_probs.argmax(-1)
-        return modes[best, th.arange(best.shape[0], device=best.device)], best
+        return th.cat(
+            [family.mode(params, self.ball_radius) for family, params in zip(self.families, mixture.group_params, strict=True)]
+        )
 
     def decoupled_terms(self, online: MixtureDistribution, target: MixtureDistribution, actions: th.Tensor) -> DecoupledTerms:
         """
@@ -314,6 +316,9 @@ class HMPPolicy(BasePolicy):
     :param critic_learning_rate: Learning rate of the critic (None: the policy learning rate).
     :param ball_radius: Radius delta of the pseudo-densities of discrete components (eq. 9).
     :param random_components_seed: Seed of ``"random:K"`` draws.
+    :param deterministic_selector_threshold: ``predict(deterministic=True)`` considers the modes of the components
+        whose selector probability is at least this (and always the selector's favourite), and takes the one with the
+        highest Q(s, a).
     :param features_extractor_class: Features extractor, shared by nothing (actor and critic each get one).
     :param features_extractor_kwargs: Its keyword arguments.
     :param normalize_images: Whether to divide image observations by 255.
@@ -334,6 +339,7 @@ class HMPPolicy(BasePolicy):
         critic_learning_rate: float | None = None,
         ball_radius: float = DEFAULT_BALL_RADIUS,
         random_components_seed: int | None = None,
+        deterministic_selector_threshold: float = 0.1,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -352,6 +358,12 @@ class HMPPolicy(BasePolicy):
         )
         if not (isinstance(ball_radius, float | int) and 0 < ball_radius <= 1):
             raise ValueError(f"ball_radius must be in (0, 1], got {ball_radius!r}. The paper uses 0.1.")
+        if not (isinstance(deterministic_selector_threshold, float | int) and 0 <= deterministic_selector_threshold <= 1):
+            raise ValueError(
+                f"deterministic_selector_threshold must be in [0, 1], got {deterministic_selector_threshold!r}. "
+                "0.1 considers every component the selector picks at least one time in ten."
+            )
+        self.deterministic_selector_threshold = float(deterministic_selector_threshold)
         self.component_specs = resolve_components(components, random_components_seed)
         self.selector = selector
         self.selector_net_arch = selector_net_arch
@@ -433,6 +445,7 @@ class HMPPolicy(BasePolicy):
                 critic_learning_rate=self.critic_learning_rate,
                 ball_radius=self.ball_radius,
                 random_components_seed=self.random_components_seed,
+                deterministic_selector_threshold=self.deterministic_selector_threshold,
                 lr_schedule=self._dummy_schedule,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
@@ -446,12 +459,41 @@ class HMPPolicy(BasePolicy):
         return self._predict(obs, deterministic=deterministic)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        mixture = self.actor(observation)
         if deterministic:
-            actions, _ = self.actor.mode(mixture)
-        else:
-            actions = self.actor.sample(mixture, 1)[0].squeeze(0)
-        return actions.clamp(-1.0, 1.0)
+            return self.deterministic_action(observation)[0]
+        return self.actor.sample(self.actor(observation), 1)[0].squeeze(0).clamp(-1.0, 1.0)
+
+    def deterministic_action(self, observation: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The action of ``predict(deterministic=True)``: among the modes (``MixtureActor.component_modes``) of the
+        components whose selector probability is at least ``deterministic_selector_threshold`` (the selector's
+        favourite always among them), the one the critic rates highest. Each candidate is an action its component
+        takes, so the critic has seen its like; the selector's favourite alone can be a component whose mode is
+        worse than another frequently chosen component's.
+
+        :return: Actions [B, D] in [-1, 1], and the index of the component whose mode each is [B].
+        """
+        mixture = self.actor(observation)
+        modes = self.actor.component_modes(mixture)  # [M, B, D]
+        n_components, n_states = modes.shape[:2]
+        states = th.arange(n_states, device=modes.device)
+        if n_components == 1:
+            return modes[0], th.zeros(n_states, dtype=th.long, device=modes.device)
+        selector_probs = mixture.selector_log_probs.exp().T  # [M, B]
+        eligible = selector_probs >= self.deterministic_selector_threshold
+        eligible[selector_probs.argmax(0), states] = True
+
+        def repeat(observations: th.Tensor) -> th.Tensor:
+            return observations.repeat(n_components, *([1] * (observations.dim() - 1)))
+
+        repeated = (
+            {key: repeat(value) for key, value in observation.items()}
+            if isinstance(observation, dict)
+            else repeat(observation)
+        )
+        q_values = self.critic(repeated, modes.flatten(0, 1))[0].view(n_components, n_states)
+        best = q_values.masked_fill(~eligible, -th.inf).argmax(0)
+        return modes[best, states], best
 
     def act_with_log_prob(self, observation: PyTorchObs) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """

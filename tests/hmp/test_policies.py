@@ -41,15 +41,59 @@ def test_sampling_picks_components_by_the_selector():
     np.testing.assert_allclose(frequencies, mixture.selector_log_probs.exp()[0].detach().numpy(), atol=0.015)
 
 
-def test_deterministic_action_is_the_mode_of_the_top_component():
-    actor = make_actor("NKCD")
-    obs = th.rand(6, 3)
-    mixture = actor(obs)
-    actions, best = actor.mode(mixture)
-    modes = th.cat([family.mode(params) for family, params in zip(actor.families, mixture.group_params, strict=True)])
-    for b in range(6):
-        assert best[b] == mixture.selector_log_probs[b].argmax()
-        assert th.allclose(actions[b], modes[best[b], b])
+class _QuadraticCritic(th.nn.Module):
+    """Q(s, a) = -(a - peak)^2: a critic whose preferred action the test sets."""
+
+    def __init__(self, peak: float) -> None:
+        super().__init__()
+        self.peak = peak
+
+    def forward(self, observations: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor]:
+        return (-((actions - self.peak) ** 2).sum(-1, keepdim=True),)
+
+
+def _nc2_policy(gaussian_mean: float, gaussian_probability: float, peak: float, threshold: float = 0.1) -> HMPPolicy:
+    """NC2 on a 1-D action whose Gaussian has mean ``gaussian_mean`` (std 0.3), whose bang-bang head favours +1, and
+    whose selector gives the Gaussian ``gaussian_probability`` in every state."""
+    policy = HMPPolicy(
+        OBS_SPACE,
+        spaces.Box(-1, 1, (1,), np.float32),
+        lambda _: 1e-3,
+        components="NC2",
+        deterministic_selector_threshold=threshold,
+    )
+    actor = policy.actor
+    gaussian, categorical = (actor.group_networks[i].members[0][-1] for i in range(2))
+    selector_output = actor.selector_net[-1]
+    with th.no_grad():
+        for layer in (gaussian, categorical, selector_output):
+            layer.weight.zero_()
+        gaussian.bias[0] = gaussian_mean
+        categorical.bias.copy_(th.tensor([0.0, 1.5]))  # P(+1) = 0.82
+        logit = float(np.log(gaussian_probability / (1 - gaussian_probability)))
+        order = [name.split("_", 1)[1] for name in actor.component_names()]
+        selector_output.bias.copy_(th.tensor([logit if kind == "gaussian" else 0.0 for kind in order]))
+    policy.critic = _QuadraticCritic(peak)
+    return policy
+
+
+@pytest.mark.parametrize(
+    "gaussian_mean, gaussian_probability, peak, threshold, expected",
+    [
+        (0.2, 0.7, 0.9, 0.1, 1.0),  # the critic prefers the bang-bang head's +1 to the favourite's 0.2
+        (0.2, 0.7, 0.1, 0.1, 0.2),  # and the Gaussian's mean when Q peaks near it
+        (0.2, 0.3, 0.1, 0.1, 0.2),  # a component that is not the favourite still counts above the threshold
+        (0.2, 0.7, 0.9, 0.5, 0.2),  # above 0.5 only the favourite is a candidate
+        (0.2, 0.95, 0.9, 0.1, 0.2),  # the bang-bang head (0.05) is below the threshold
+    ],
+)
+def test_deterministic_action_is_the_best_rated_mode_of_the_likely_components(
+    gaussian_mean, gaussian_probability, peak, threshold, expected
+):
+    policy = _nc2_policy(gaussian_mean, gaussian_probability, peak, threshold)
+    actions, _ = policy.deterministic_action(th.rand(4, 3) * 2 - 1)
+    assert actions.flatten().tolist() == pytest.approx([expected] * 4, abs=1e-6)
+    assert policy._predict(th.zeros(2, 3), deterministic=True).flatten().tolist() == pytest.approx([expected] * 2, abs=1e-6)
 
 
 @pytest.mark.parametrize("components", ["RHPO", "MPO"])
@@ -86,7 +130,7 @@ def test_each_decoupled_loss_reaches_only_its_parameter_group(components):
     log_probs = decoupled_mixture_log_probs(
         target_mixture.selector_log_probs, target_log_probs, decoupled.log_probs, decoupled.component_index
     )
-    losses = weighted_log_likelihood_loss(th.rand(6, 8), log_probs, th.ones(8)) + decoupled.kl.mean(-1)
+    losses = weighted_log_likelihood_loss(th.rand(6, 8), log_probs, th.ones(8)) + decoupled.kl.mean((-2, -1))
     names = [name for name, *_ in actor.constraints()]
     assert len(names) == losses.shape[0]
     all_leaves = [(g, k, v) for g, p in enumerate(leaves) for k, v in p.items()]
