@@ -10,9 +10,11 @@ sb3_hmp/dmc-cartpole-swingup-v0: &dmc
   policy: 'MlpPolicy'
   learning_rate: !!float 2e-4
   learning_starts: 1000
-  # Acme's MPO learner cadence (observations_per_step = batch 256 / samples_per_insert 32 = 8 env steps per learner
-  # step), the likely basis of the paper's runs. It also keeps a 1M-step run near 2 h on one laptop core.
-  train_freq: 8
+  # One gradient step per env step (SAC's cadence). Measured on cartpole-swingup (seed 0, this 2-core box): a step every
+  # 8 env steps left NC2/NKCD/MPO at 196/145/147 after 100k steps, against 665 (NC2) by 30k with a step every env
+  # step; docs/results.md has the 100k comparison. About 40-55 min per 100k steps on one core.
+  train_freq: 1
+  gradient_steps: 1
   batch_size: 32
   sequence_length: 10
   n_action_samples: 20
