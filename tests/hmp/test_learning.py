@@ -1,4 +1,7 @@
-"""HMP learns Pendulum-v1 with a fixed seed: mean deterministic evaluation return >= -250."""
+"""
+HMP learns with fixed seeds, and its deterministic action acts like the policy: Pendulum-v1 in the default suite,
+cartpole-swingup at the settings of zoo_configs/hmp.yml in the slow one.
+"""
 
 import pytest
 from stable_baselines3.common.env_util import make_vec_env
@@ -11,18 +14,48 @@ PENDULUM = dict(learning_rate=1e-3, target_update_interval=25, learning_starts=1
 THRESHOLD = -250.0
 
 
-def train_and_evaluate(components: str, steps: int) -> float:
+def evaluate_both_ways(model: HMP, env_id: str, n_episodes: int = 10) -> tuple[float, float]:
+    """:return: Mean deterministic and mean stochastic evaluation returns, on the same evaluation seed."""
+    returns = []
+    for deterministic in (True, False):
+        env = make_vec_env(env_id, seed=123)
+        mean_return, _ = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=deterministic)
+        returns.append(float(mean_return))
+    print(f"{env_id}: deterministic {returns[0]:.1f}, stochastic {returns[1]:.1f}")
+    return returns[0], returns[1]
+
+
+def at_least_nine_tenths_of(deterministic: float, stochastic: float) -> bool:
+    """0.9 x stochastic for positive returns; within 10% of its magnitude below it for negative ones."""
+    return deterministic >= stochastic - 0.1 * abs(stochastic)
+
+
+def train_pendulum(components: str, steps: int) -> HMP:
     model = HMP("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(components=components, critic_net_arch=[64, 64]), **PENDULUM)
-    model.learn(steps)
-    mean_return, _ = evaluate_policy(model, make_vec_env("Pendulum-v1", seed=123), n_eval_episodes=10, deterministic=True)
-    print(f"HMP {components}, {steps} steps: mean deterministic evaluation return {mean_return:.1f}")
-    return mean_return
+    return model.learn(steps)
 
 
-def test_nc2_learns_pendulum():
-    assert train_and_evaluate("NC2", 6000) >= THRESHOLD
+def test_nc2_learns_pendulum_and_acts_deterministically_as_well():
+    deterministic, stochastic = evaluate_both_ways(train_pendulum("NC2", 6000), "Pendulum-v1")
+    assert deterministic >= THRESHOLD
+    assert at_least_nine_tenths_of(deterministic, stochastic)
 
 
 @pytest.mark.slow
 def test_nkcd_learns_pendulum():
-    assert train_and_evaluate("NKCD", 8000) >= THRESHOLD
+    deterministic, stochastic = evaluate_both_ways(train_pendulum("NKCD", 8000), "Pendulum-v1")
+    assert deterministic >= THRESHOLD
+    assert at_least_nine_tenths_of(deterministic, stochastic)
+
+
+@pytest.mark.slow
+def test_nc2_learns_cartpole_swingup_in_30k_steps():
+    pytest.importorskip("dm_control")
+    import sb3_hmp.envs  # noqa: F401
+
+    env_id = "sb3_hmp/dmc-cartpole-swingup-v0"
+    # zoo_configs/hmp.yml's entry is the class defaults; about 15 minutes on one core.
+    model = HMP("MlpPolicy", env_id, policy_kwargs=dict(components="NC2"), seed=0).learn(30_000)
+    deterministic, stochastic = evaluate_both_ways(model, env_id, n_episodes=5)
+    assert deterministic >= 500.0
+    assert at_least_nine_tenths_of(deterministic, stochastic)
