@@ -15,7 +15,7 @@ TASKS ?=
 
 .PHONY: install test pytest test-slow lint format check-codestyle type commit-checks clean train-demo \
 	bench-update bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
-	benchmark-fig5 benchmark-fig7 benchmark-hoof plots
+	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results results-table plots
 
 # The CPU build of torch is installed first, so the torch range in setup.cfg adds nothing (a CUDA build is several GB).
 install:
@@ -94,6 +94,17 @@ benchmark-anymal:
 
 benchmark-metaworld:
 	$(BENCHMARK) --algos $(BASELINE_ALGOS) --tasks $(or $(TASKS),$(METAWORLD_TASKS)) -f logs/benchmark-metaworld
+
+# docs/results.md: SB3 SAC (zoo_configs/sac.yml) beside HMP's MPO, NC2 and NKCD presets at 100k env steps (STEPS), an
+# evaluation every 10k; then `make results-table` copies the runs' small files to docs/results/ and redraws the table.
+RESULTS_TASKS = sb3_hmp/dmc-cartpole-swingup-v0 sb3_hmp/dmc-finger-spin-v0
+RESULTS_ALGOS = sac hmp_mpo hmp_nc2 hmp_nkcd
+benchmark-results:
+	$(BENCHMARK) --steps $(or $(STEPS),100000) --algos $(RESULTS_ALGOS) --tasks $(or $(TASKS),$(RESULTS_TASKS)) \
+		-f logs/results-dmc
+
+results-table:
+	$(PYTHON) scripts/results_table.py -f logs/results-dmc
 
 # Figure 3: N(sigma 0.3) + C2 and N(sigma 0.3) + C9 against their single components.
 benchmark-fig3:

@@ -52,7 +52,9 @@ def score_drift(components: str, action_dim: int = 2, n_states: int = 20_000, se
     with th.no_grad():
         mixture = actor(th.rand(n_states, OBSERVATION_DIM) * 2 - 1)
     selector_logits = mixture.selector_log_probs.clone().requires_grad_(True)
-    group_params = [{key: value.clone().requires_grad_(True) for key, value in params.items()} for params in mixture.group_params]
+    group_params = [
+        {key: value.clone().requires_grad_(True) for key, value in params.items()} for params in mixture.group_params
+    ]
     scored = MixtureDistribution(selector_logits.log_softmax(-1), group_params)
     actions, _ = actor.sample(scored, 1)
     log_probs = actor.log_prob(scored, actions)  # [1, B]: each state's log-density is a function of its own leaves only
@@ -68,7 +70,9 @@ def score_drift(components: str, action_dim: int = 2, n_states: int = 20_000, se
             for member in range(size):
                 per_state = gradient[member]
                 if per_state.dim() == 3:  # categorical logits [B, D, K]: one row per bin, pooled over dimensions
-                    rows += [_row(names[offset + member], key, k, per_state[..., k].mean(-1)) for k in range(per_state.shape[-1])]
+                    rows += [
+                        _row(names[offset + member], key, k, per_state[..., k].mean(-1)) for k in range(per_state.shape[-1])
+                    ]
                 else:
                     rows.append(_row(names[offset + member], key, -1, per_state.mean(-1)))
         offset += size
@@ -94,9 +98,8 @@ def main() -> None:
         print("| component | parameter | bin | mean score | SE | z |\n|---|---|---:|---:|---:|---:|")
         for row in rows:
             bin_label = "" if row.index < 0 else str(row.index)
-            print(
-                f"| {row.component} | {row.parameter} | {bin_label} | {row.mean:+.4f} | {row.standard_error:.4f} | {row.z:+.1f} |"
-            )
+            numbers = f"{row.mean:+.4f} | {row.standard_error:.4f} | {row.z:+.1f}"
+            print(f"| {row.component} | {row.parameter} | {bin_label} | {numbers} |")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ The mixture is a density on R^D (Lebesgue measure): the Gaussian is scored where
 box; bounded families (Kumaraswamy, discrete) have ``LOG_DENSITY_FLOOR`` per dimension outside [-1, 1]; and a discrete
 component is the piecewise-uniform density of eq. (9), so it also *samples* from it: a bin, then a uniform point of
 that bin's ball inside the box. Samples then come from the very density that scores them, so with flat E-step weights
-the expected score of every parameter is zero (``scripts/score_drift.py`` measures it, ``tests/scripts/test_score_drift.py`` tests it).
+the expected score of every parameter is zero (``scripts/score_drift.py`` measures it,
+``tests/scripts/test_score_drift.py`` tests it).
 """
 
 import torch as th

@@ -1,5 +1,6 @@
 """Reading finished rl-zoo runs (``evaluations.npz``, ``args.yml``, the final model) into records and one summary table."""
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +47,14 @@ def _read_args(run_folder: Path) -> dict:
     return dict(loaded)
 
 
+WALL_TIME_FILE = "wall_time.json"
+
+
 def _wall_time(run_folder: Path, env_id: str) -> float:
+    # A run copied without its model (docs/results/) keeps its training time in a small file.
+    recorded = run_folder / WALL_TIME_FILE
+    if recorded.is_file():
+        return float(json.loads(recorded.read_text())["wall_time_s"])
     # rl-zoo writes args.yml before training and the final model after it.
     args_files = sorted(run_folder.glob("*/args.yml"))
     model = run_folder / f"{env_id.replace('/', '-')}.zip"

@@ -1,0 +1,108 @@
+"""
+The side-by-side results table of docs/results.md: copies the small files of finished rl-zoo runs (evaluations,
+arguments, configuration and the training time; not the models) into a results folder, so that the table and the
+curves can be redrawn from the repository, then writes the table, with the published anchors beside each task, between
+the ``<!-- results-table -->`` markers of the document, and draws the learning curves with scripts/plot_results.py.
+
+Usage: python scripts/results_table.py [-f logs/results-dmc] [--results docs/results] [--doc docs/results.md]
+"""
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sb3_hmp.zoo.results import WALL_TIME_FILE, RunRecord, find_runs
+
+# Mean returns at 100k env steps with state observations: SAC from pytorch_sac's DMC curves, MPO from the 10-seed
+# baseline score files of the DreamerV3 repository (scores/); as quoted in issue 11.
+PUBLISHED_AT_100K = {
+    "sb3_hmp/dmc-cartpole-swingup-v0": {"SAC": 829, "MPO": 792},
+    "sb3_hmp/dmc-walker-walk-v0": {"SAC": 847, "MPO": 300},
+    "sb3_hmp/dmc-finger-spin-v0": {"SAC": 790, "MPO": 464},
+    "sb3_hmp/dmc-cheetah-run-v0": {"SAC": 213, "MPO": 216},
+    "sb3_hmp/dmc-reacher-hard-v0": {"MPO": 136},
+}
+BEGIN, END = "<!-- results-table -->", "<!-- /results-table -->"
+COPIED_FILES = ("evaluations.npz", "*/args.yml", "*/config.yml", "*/command.txt", "0.monitor.csv")
+
+
+def collect(records: list[RunRecord], results: Path) -> list[Path]:
+    """Copy each finished run's small files to ``results/<algo>/<run folder>/``; unfinished runs are skipped."""
+    copied = []
+    for record in records:
+        if not np.isfinite(record.wall_time_s):
+            continue  # still training: no final model yet
+        target = results / record.algo / record.path.name
+        for pattern in COPIED_FILES:
+            for source in record.path.glob(pattern):
+                destination = target / source.relative_to(record.path)
+                destination.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(source, destination)
+        (target / WALL_TIME_FILE).write_text(json.dumps({"wall_time_s": record.wall_time_s}) + "\n")
+        copied.append(target)
+    return copied
+
+
+def table(records: list[RunRecord]) -> str:
+    """:return: One markdown row per run, grouped by task, with the anchors of its task."""
+    lines = [
+        "| task | learner | seed | steps | final return | best return | wall-clock (min) | SAC anchor | MPO anchor |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for record in sorted(records, key=lambda r: (r.env_id, r.algo, r.seed)):
+        anchors = PUBLISHED_AT_100K.get(record.env_id, {})
+        task = record.env_id.removeprefix("sb3_hmp/dmc-").removesuffix("-v0")
+        minutes = f"{record.wall_time_s / 60:.0f}" if np.isfinite(record.wall_time_s) else "running"
+        lines.append(
+            f"| {task} | {record.algo} | {record.seed} | {int(record.timesteps[-1])} | {record.mean_returns[-1]:.0f} "
+            f"| {record.mean_returns.max():.0f} | {minutes} | {anchors.get('SAC', '')} | {anchors.get('MPO', '')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def check_markers(document: Path) -> str:
+    """:return: The document's text, once it is known to hold the table markers."""
+    content = document.read_text() if document.is_file() else ""
+    if BEGIN not in content or END not in content:
+        raise SystemExit(f"results_table: {document} has no {BEGIN} ... {END} markers; add them where the table goes.")
+    return content
+
+
+def write_between_markers(document: Path, text: str) -> None:
+    """Replace what lies between the table markers of ``document`` with ``text``."""
+    content = check_markers(document)
+    head, rest = content.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    document.write_text(f"{head}{BEGIN}\n{text}{END}{tail}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-f", "--log-folder", type=Path, action="append", default=None, help="rl-zoo log folders")
+    parser.add_argument("--results", type=Path, default=Path("docs/results"), help="where the small files go")
+    parser.add_argument("--doc", type=Path, default=Path("docs/results.md"))
+    parser.add_argument("--no-plot", action="store_true", help="skip the learning curves")
+    args = parser.parse_args(argv)
+    check_markers(args.doc)  # before anything is copied
+    for folder in args.log_folder or []:
+        if not folder.is_dir():
+            parser.error(f"-f {folder}: no such folder. Pass the -f folder of the training runs, e.g. logs/results-dmc.")
+        collect(find_runs([folder]), args.results)
+    records = find_runs([args.results])
+    if not records:
+        parser.error(f"no finished runs under {args.results}; run `make benchmark-results` first.")
+    write_between_markers(args.doc, table(records))
+    if not args.no_plot:
+        plot = [sys.executable, str(Path(__file__).with_name("plot_results.py")), "-f", str(args.results)]
+        subprocess.run([*plot, "-o", str(args.results), "--max-component-plots", "0"], check=True)
+    print(table(records))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
