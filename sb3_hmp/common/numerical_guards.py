@@ -27,20 +27,31 @@ def _describe(values: np.ndarray) -> str:
     return ", ".join(part for part in (f"{n_nan} NaN" if n_nan else "", f"{n_inf} inf" if n_inf else "") if part)
 
 
+def _by_key(name: str, observations: np.ndarray | Mapping[str, np.ndarray]) -> list[tuple[str, np.ndarray]]:
+    if isinstance(observations, Mapping):
+        return [(f"{name}[{key!r}]", values) for key, values in observations.items()]
+    return [(name, observations)]
+
+
 def check_finite_transition(
-    observations: np.ndarray, next_observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray
+    observations: np.ndarray | Mapping[str, np.ndarray],
+    next_observations: np.ndarray | Mapping[str, np.ndarray],
+    actions: np.ndarray,
+    rewards: np.ndarray,
 ) -> None:
     """
     Check one vectorized env step before it is stored.
 
-    :param observations: s_t of every env, shape [n_envs, *obs_shape] (from the previous step or the reset).
-    :param next_observations: s_{t+1} returned by ``env.step``, shape [n_envs, *obs_shape].
+    :param observations: s_t of every env, shape [n_envs, *obs_shape] (from the previous step or the reset); for a
+        Dict observation space, a dict of such arrays, checked key by key.
+    :param next_observations: s_{t+1} returned by ``env.step``, shape [n_envs, *obs_shape] (or a dict).
     :param actions: The actions taken, shape [n_envs, D].
     :param rewards: Rewards returned by ``env.step``, shape [n_envs].
     :raises NonFiniteValueError: Naming the first non-finite quantity and the envs that produced it.
     """
+    reset_source = "returned by env.reset() or the previous env.step()"
     quantities = (
-        ("observation", observations, "returned by env.reset() or the previous env.step()", _VEC_CHECK_NAN_HINT),
+        *[(name, values, reset_source, _VEC_CHECK_NAN_HINT) for name, values in _by_key("observation", observations)],
         # Before the env's outputs: a non-finite action makes them non-finite too, and is the cause to report.
         (
             "action",
@@ -48,7 +59,10 @@ def check_finite_transition(
             "sampled by the policy",
             "The policy parameters are probably corrupted: reload the last checkpoint.",
         ),
-        ("next observation", next_observations, "returned by env.step()", _VEC_CHECK_NAN_HINT),
+        *[
+            (name, values, "returned by env.step()", _VEC_CHECK_NAN_HINT)
+            for name, values in _by_key("next observation", next_observations)
+        ],
         ("reward", rewards, "returned by env.step()", _VEC_CHECK_NAN_HINT),
     )
     for name, values, source, fix in quantities:

@@ -5,16 +5,27 @@ in the constructor with a message naming the argument and a fix.
 
 import inspect
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import torch as th
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_hmp.common.buffers import RetraceReplayBuffer
-from sb3_hmp.hmp.policies import HMPPolicy
+from sb3_hmp.hmp.policies import HMPPolicy, activation_name, check_policy_structure, split_net_arch
+
+# HER relabels the goal of stored transitions after the fact. Retrace weighs each stored action by
+# pi(a|s, g) / mu(a|s, g), and the behaviour density mu is only known at the goal the action was taken for.
+HER_REASON = (
+    "HER relabels the goals of stored transitions, and Retrace's importance weights pi(a|s,g)/mu(a|s,g) need the "
+    "behaviour density mu at the relabelled goal, which was never computed (the behaviour policy that acted is gone); "
+    "HerReplayBuffer also samples single transitions, not the squashed sequences with behaviour log-probs Retrace needs. "
+    "Leave replay_buffer_class out (HMP stores Dict observations in a DictRetraceReplayBuffer) and use a dense "
+    "reward, e.g. FetchReachDense-v4"
+)
 
 
-def _fail(name: str, problem: str, fix: str) -> None:
+def _fail(name: str, problem: str, fix: str) -> NoReturn:
     raise ValueError(f"HMP: {name} {problem}. {fix}")
 
 
@@ -40,9 +51,85 @@ def _check_keywords(name: str, given: dict[str, Any] | None, target: Callable[..
         _fail(name, f"has unknown keys {unknown}", f"Accepted keys: {sorted(accepted)}.")
 
 
+def _check_policy(policy: Any, policy_aliases: dict[str, type]) -> type:
+    """:return: The policy class that ``policy`` names or is."""
+    if isinstance(policy, str):
+        if policy == "CnnPolicy":
+            _fail(
+                "policy",
+                "'CnnPolicy' is not provided",
+                "For image observations pass 'MlpPolicy' with a CNN features extractor, e.g. policy_kwargs=dict("
+                "features_extractor_class=stable_baselines3.common.torch_layers.NatureCNN), or 'MultiInputPolicy' for "
+                "Dict observations with image keys.",
+            )
+        if policy not in policy_aliases:
+            _fail("policy", f"is unknown: {policy!r}", f"Use one of {sorted(policy_aliases)} or an HMPPolicy subclass.")
+        return policy_aliases[policy]
+    if inspect.isclass(policy) and issubclass(policy, HMPPolicy):
+        return policy
+    _fail("policy", f"must be a policy name or an HMPPolicy subclass, got {policy!r}", "Pass 'MlpPolicy'.")
+
+
+def _check_env_and_memory(env: Any, init_setup_model: bool, optimize_memory_usage: Any) -> None:
+    if env is None and init_setup_model:
+        _fail(
+            "env",
+            "is None, so there are no spaces to build the networks from",
+            "Pass an env (or its id), or _init_setup_model=False and set observation_space and action_space before "
+            "_setup_model() (as HMP.load does).",
+        )
+    if not isinstance(optimize_memory_usage, bool | np.bool_):
+        _fail("optimize_memory_usage", f"must be True or False, got {optimize_memory_usage!r}", "Pass False.")
+    if optimize_memory_usage:
+        _fail(
+            "optimize_memory_usage",
+            "cannot be True: the replay buffer stores each next observation apart, because a squashed "
+            "transition's next state is s_t+2 (or the final observation of a truncated episode), not the next row's "
+            "observation",
+            "Pass optimize_memory_usage=False (the default), or a smaller buffer_size to save memory.",
+        )
+
+
+def _check_policy_kwargs(policy_class: type, policy_kwargs: dict[str, Any] | None) -> None:
+    _check_keywords("policy_kwargs", policy_kwargs, policy_class, {"observation_space", "action_space", "lr_schedule"})
+    given = policy_kwargs or {}
+    for name in ("selector_net_arch", "critic_net_arch"):
+        _check_net_arch(f"policy_kwargs['{name}']", given.get(name))
+    try:
+        split_net_arch(given.get("net_arch"))
+        if given.get("activation_fn") is not None:
+            activation_name(given["activation_fn"])
+        check_policy_structure(given.get("n_critics", 1), given.get("share_features_extractor", False))
+    except ValueError as error:
+        raise ValueError(f"HMP: {error}") from None
+
+
+def _check_replay_buffer(replay_buffer_class: type | None, replay_buffer_kwargs: dict[str, Any] | None) -> None:
+    if replay_buffer_class is not None:
+        if inspect.isclass(replay_buffer_class) and issubclass(replay_buffer_class, HerReplayBuffer):
+            _fail("replay_buffer_class", "cannot be HerReplayBuffer", HER_REASON + ".")
+        if not (inspect.isclass(replay_buffer_class) and issubclass(replay_buffer_class, RetraceReplayBuffer)):
+            _fail(
+                "replay_buffer_class",
+                f"must be RetraceReplayBuffer or a subclass, got {replay_buffer_class}",
+                "Retrace needs stored behaviour log-probabilities and sequence sampling; leave it out for the default.",
+            )
+    if isinstance(replay_buffer_kwargs, dict) and "optimize_memory_usage" in replay_buffer_kwargs:
+        _fail(
+            "replay_buffer_kwargs['optimize_memory_usage']",
+            "is set by the algorithm (as in SB3)",
+            "Pass it to HMP(optimize_memory_usage=...) instead.",
+        )
+    internal = {"buffer_size", "observation_space", "action_space", "device", "n_envs", "optimize_memory_usage"}
+    _check_keywords("replay_buffer_kwargs", replay_buffer_kwargs, replay_buffer_class or RetraceReplayBuffer, internal)
+
+
 def check_sb3_arguments(
     policy: Any,
     policy_aliases: dict[str, type],
+    env: Any,
+    init_setup_model: bool,
+    optimize_memory_usage: Any,
     learning_rate: Any,
     buffer_size: Any,
     learning_starts: Any,
@@ -58,11 +145,8 @@ def check_sb3_arguments(
     """
     :raises ValueError: Naming the first bad argument and how to fix it.
     """
-    if isinstance(policy, str):
-        if policy not in policy_aliases:
-            _fail("policy", f"is unknown: {policy!r}", f"Use one of {sorted(policy_aliases)} or an HMPPolicy subclass.")
-    elif not (inspect.isclass(policy) and issubclass(policy, HMPPolicy)):
-        _fail("policy", f"must be a policy name or an HMPPolicy subclass, got {policy!r}", "Pass 'MlpPolicy'.")
+    policy_class = _check_policy(policy, policy_aliases)
+    _check_env_and_memory(env, init_setup_model, optimize_memory_usage)
     if not callable(learning_rate) and (
         isinstance(learning_rate, bool)
         or not isinstance(learning_rate, int | float)
@@ -92,9 +176,5 @@ def check_sb3_arguments(
             th.device(device)
     except (RuntimeError, TypeError) as error:
         _fail("device", f"is not a torch device: {device!r} ({error})", "Pass 'auto', 'cpu' or e.g. 'cuda:0'.")
-    _check_keywords("policy_kwargs", policy_kwargs, HMPPolicy, {"observation_space", "action_space", "lr_schedule"})
-    for name in ("selector_net_arch", "critic_net_arch"):
-        _check_net_arch(f"policy_kwargs['{name}']", (policy_kwargs or {}).get(name))
-    buffer_class = replay_buffer_class or RetraceReplayBuffer
-    internal = {"buffer_size", "observation_space", "action_space", "device", "n_envs"}
-    _check_keywords("replay_buffer_kwargs", replay_buffer_kwargs, buffer_class, internal)
+    _check_policy_kwargs(policy_class, policy_kwargs)
+    _check_replay_buffer(replay_buffer_class, replay_buffer_kwargs)

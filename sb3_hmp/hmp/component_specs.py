@@ -39,6 +39,8 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh,
     "relu": nn.ReLU,
 }
+# SB3's ``activation_fn`` is a class; components take one of these names instead (a YAML file can hold it).
+ACTIVATION_NAMES: dict[type[nn.Module], str] = {activation: name for name, activation in ACTIVATIONS.items()}
 
 # Per-parameter KL bounds epsilon_p. Gaussian values are Acme's MPO defaults (epsilon_mean 2.5e-3, epsilon_stddev
 # 1e-6); categorical is Acme's CategoricalPolicyLossConfig (2.5e-3). The Kumaraswamy and discrete-Gaussian values are
@@ -151,12 +153,14 @@ def _validated_kl_bounds(overrides: Any, family: str, where: str) -> dict[str, f
     return bounds
 
 
-def validate_component_spec(spec: Any, index: int) -> ComponentSpec:
+def validate_component_spec(spec: Any, index: int, defaults: dict[str, Any] | None = None) -> ComponentSpec:
     """
     Check one spec and fill in its defaults.
 
     :param spec: The user's dict.
     :param index: Its position in the list, for error messages.
+    :param defaults: Replacements of ``COMMON_DEFAULTS`` for keys the spec does not set (e.g. ``net_arch`` and
+        ``activation`` from SB3's ``policy_kwargs``); they are validated like the spec's own values.
     :return: A new dict with every key set.
     """
     where = f"[{index}]"
@@ -172,7 +176,8 @@ def validate_component_spec(spec: Any, index: int) -> ComponentSpec:
     unknown = sorted(set(spec) - allowed)
     if unknown:
         _fail(f"{where}", f"has keys {unknown} that a {family} component does not take", f"Allowed keys: {sorted(allowed)}.")
-    resolved: ComponentSpec = {"type": family, **copy.deepcopy(COMMON_DEFAULTS), **FAMILY_DEFAULTS[family]}
+    common = {**COMMON_DEFAULTS, **(defaults or {})}
+    resolved: ComponentSpec = {"type": family, **copy.deepcopy(common), **FAMILY_DEFAULTS[family]}
     resolved.update({key: copy.deepcopy(value) for key, value in spec.items() if key != "type"})
 
     net_arch = resolved["net_arch"]
@@ -209,14 +214,21 @@ def draw_random_components(n_components: int, seed: int | None) -> list[Componen
     return specs
 
 
-def resolve_components(components: Any, seed: int | None = None) -> list[ComponentSpec]:
+def resolve_components(
+    components: Any, seed: int | None = None, defaults: dict[str, Any] | None = None
+) -> list[ComponentSpec]:
     """
     Turn the ``components`` argument (a preset name, ``"random:K"`` or a list of specs) into validated specs.
 
     :param components: What the user passed.
     :param seed: Seed for ``"random:K"``.
+    :param defaults: ``net_arch`` and/or ``activation`` for every component that does not set its own (presets set
+        neither; ``"random:K"`` draws set both).
     :return: A non-empty list of complete specs.
     """
+    unknown = sorted(set(defaults or {}) - {"net_arch", "activation"})
+    if unknown:
+        raise ValueError(f"resolve_components: defaults can set 'net_arch' and 'activation', got {unknown}.")
     if isinstance(components, str):
         if components.lower().startswith("random:"):
             count = components.split(":", 1)[1]
@@ -233,7 +245,7 @@ def resolve_components(components: Any, seed: int | None = None) -> list[Compone
         _fail("", f"must be a preset name or a list of dicts, got {type(components).__name__}", f"Presets: {preset_names()}.")
     if len(specs) == 0:
         _fail("list", "is empty", "Give at least one component, e.g. [{'type': 'gaussian'}].")
-    resolved = [validate_component_spec(spec, index) for index, spec in enumerate(specs)]
+    resolved = [validate_component_spec(spec, index, defaults) for index, spec in enumerate(specs)]
     if all(spec["distractor"] for spec in resolved):
         _fail("list", "holds only distractors", "Add at least one trainable component.")
     return resolved

@@ -1,5 +1,6 @@
 """HMP: Hyperparameter Mixture Policies trained with MPO and a Retrace critic, as an SB3 off-policy algorithm."""
 
+import inspect
 import io
 import os
 import pathlib
@@ -16,10 +17,11 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.common.utils import polyak_update
 
-from sb3_hmp.common.buffers import RetraceReplayBuffer, RetraceSequenceSamples
+from sb3_hmp.common.buffers import DictRetraceReplayBuffer, RetraceReplayBuffer, RetraceSequenceSamples
 from sb3_hmp.common.mixture import mixture_log_prob
 from sb3_hmp.common.model_files import check_model_file
 from sb3_hmp.common.mpo_duals import MPODuals
@@ -36,7 +38,7 @@ from sb3_hmp.common.numerical_guards import check_duals, check_finite_tensor
 from sb3_hmp.common.retrace import retrace_targets
 from sb3_hmp.hmp.argument_checks import check_sb3_arguments
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
-from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy
+from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy, MultiInputPolicy
 
 SelfHMP = TypeVar("SelfHMP", bound="HMP")
 
@@ -45,6 +47,13 @@ def _check_positive(name: str, value: Any, integer: bool = False) -> None:
     kind = int if integer else (int, float)
     if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value) or value <= 0:
         raise ValueError(f"HMP: {name} must be a positive {'integer' if integer else 'number'}, got {value!r}.")
+
+
+def _map_observations(function: Any, *observations: PyTorchObs) -> PyTorchObs:
+    """Apply ``function`` to observation tensors, or key by key to dicts of them (Dict observation spaces)."""
+    if isinstance(observations[0], dict):
+        return {key: function(*(part[key] for part in observations)) for key in observations[0]}  # type: ignore[index]
+    return function(*observations)
 
 
 class HMP(OffPolicyAlgorithm):
@@ -64,8 +73,10 @@ class HMP(OffPolicyAlgorithm):
     Defaults and their sources ("Acme" is Acme's MPO agent and loss, "paper" is the HMP paper, "CPU" marks deviations
     measured on a 2-core laptop-class CPU, see ``docs/performance.md``):
 
-    :param policy: The policy model (``"MlpPolicy"``).
-    :param env: The environment (a bounded Box action space is required).
+    :param policy: The policy model: ``"MlpPolicy"`` (Box observations) or ``"MultiInputPolicy"`` (Dict
+        observations, SB3's ``CombinedExtractor``), or an ``HMPPolicy`` subclass.
+    :param env: The environment (a bounded Box action space is required); None only with ``_init_setup_model=False``
+        (as ``load`` does).
     :param learning_rate: Policy learning rate, default of components without their own: 2e-4 (paper, alpha_LR^s).
         Can be a schedule; per-component rates follow it proportionally.
     :param buffer_size: Replay size in stored (squashed) transitions: 1e6 (Acme).
@@ -79,8 +90,12 @@ class HMP(OffPolicyAlgorithm):
     :param train_freq: Update the model every ``train_freq`` steps: 1.
     :param gradient_steps: Gradient steps per rollout: 1 (-1: as many as env steps collected).
     :param action_noise: Not supported (the mixture is stochastic, and noise would invalidate the behaviour density).
-    :param replay_buffer_class: Replay buffer class: ``RetraceReplayBuffer`` (or a subclass).
+    :param replay_buffer_class: Replay buffer class: None picks ``RetraceReplayBuffer``, or
+        ``DictRetraceReplayBuffer`` for Dict observations (a subclass of either may be given). ``HerReplayBuffer`` is
+        refused: its relabelled goals have no behaviour density for Retrace.
     :param replay_buffer_kwargs: Keyword arguments of the buffer.
+    :param optimize_memory_usage: Must be False (SB3's argument; the buffer stores next observations apart, because
+        a squashed transition's next state is two steps ahead).
     :param squash_steps: Env steps squashed into one stored transition: 2 (paper); 1 disables squashing.
     :param target_update_interval: Gradient steps between hard copies of the target policy and critic: 100 (Acme).
     :param retrace_lambda: Trace coefficient lambda of Retrace: 0.95 (Acme JAX).
@@ -97,14 +112,15 @@ class HMP(OffPolicyAlgorithm):
     :param max_grad_norm: Global gradient-norm clip of the policy and critic: 40 (Acme).
     :param stats_window_size: Window size for rollout logging.
     :param tensorboard_log: Log folder for tensorboard.
-    :param policy_kwargs: Keyword arguments of ``HMPPolicy``, e.g. ``components``, ``selector``, ``critic_net_arch``.
+    :param policy_kwargs: Keyword arguments of ``HMPPolicy``, e.g. ``components``, ``selector``, SB3's ``net_arch``
+        and ``activation_fn`` (the components' and the critic's defaults), ``n_critics``.
     :param verbose: Verbosity level: 0 none, 1 training information, 2 debug.
     :param seed: Seed of the pseudo random generators (also draws ``"random:K"`` components).
     :param device: Device (cpu, cuda, ...).
     :param _init_setup_model: Whether or not to build the network at the creation of the instance.
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "MultiInputPolicy": MultiInputPolicy}
     policy: HMPPolicy
     actor: MixtureActor
     actor_target: MixtureActor
@@ -127,6 +143,7 @@ class HMP(OffPolicyAlgorithm):
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
         squash_steps: int = 2,
         target_update_interval: int = 100,
         retrace_lambda: float = 0.95,
@@ -174,6 +191,9 @@ class HMP(OffPolicyAlgorithm):
         check_sb3_arguments(
             policy,
             self.policy_aliases,
+            env,
+            _init_setup_model,
+            optimize_memory_usage,
             learning_rate,
             buffer_size,
             learning_starts,
@@ -189,7 +209,7 @@ class HMP(OffPolicyAlgorithm):
         if env is not None:
             env = maybe_make_env(env, verbose)
             # SB3's own checks are assertions; ours run first and say how to fix the env.
-            self._check_spaces(env.observation_space, env.action_space)
+            self._check_spaces(env.observation_space, env.action_space, policy, policy_kwargs)
         super().__init__(
             policy,
             env,
@@ -204,6 +224,7 @@ class HMP(OffPolicyAlgorithm):
             action_noise=None,
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
@@ -233,8 +254,14 @@ class HMP(OffPolicyAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
-    @staticmethod
-    def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    @classmethod
+    def _check_spaces(
+        cls,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        policy: str | type[HMPPolicy],
+        policy_kwargs: dict[str, Any] | None,
+    ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(
                 f"HMP: the action space must be a gymnasium.spaces.Box, got {type(action_space).__name__}. "
@@ -245,23 +272,36 @@ class HMP(OffPolicyAlgorithm):
                 "HMP: the action space must be bounded (finite low and high), because components act in the normalized "
                 "box [-1, 1]. Rescale the env's actions, e.g. with gymnasium.wrappers.RescaleAction."
             )
+        policy_class = cls.policy_aliases[policy] if isinstance(policy, str) else policy
+        explicit = (policy_kwargs or {}).get("features_extractor_class")
+        extractor = explicit or inspect.signature(policy_class).parameters["features_extractor_class"].default
         if isinstance(observation_space, spaces.Dict):
+            if extractor is FlattenExtractor:
+                raise ValueError(
+                    "HMP: Dict observations need policy='MultiInputPolicy' (SB3's CombinedExtractor for the actor, the "
+                    "selector and the critic), or a features_extractor_class that takes a dict."
+                )
+        elif extractor is CombinedExtractor:
             raise ValueError(
-                "HMP: Dict observations are not supported by MlpPolicy. Flatten them, e.g. with "
-                "gymnasium.wrappers.FlattenObservation."
+                f"HMP: MultiInputPolicy (CombinedExtractor) needs Dict observations, got {type(observation_space).__name__}. "
+                "Use policy='MlpPolicy'."
             )
-        if (
-            is_image_space(observation_space, check_channels=False, normalized_image=False)
+        elif (
+            explicit is None
+            and extractor is FlattenExtractor
+            and is_image_space(observation_space, check_channels=False, normalized_image=False)
             and len(observation_space.shape or ()) == 3
         ):
             raise ValueError(
-                "HMP: image observations are not supported by MlpPolicy. Use state observations, or flatten the image "
-                "with gymnasium.wrappers.FlattenObservation if you really mean to."
+                "HMP: image observations need a CNN features extractor: pass policy_kwargs=dict(features_extractor_class="
+                "stable_baselines3.common.torch_layers.NatureCNN) or your own BaseFeaturesExtractor with 'MlpPolicy' "
+                "(HMP has no 'CnnPolicy'). To feed the raw pixels to an MLP, pass features_extractor_class=FlattenExtractor."
             )
 
     def _setup_model(self) -> None:
         if self.replay_buffer_class is None:
-            self.replay_buffer_class = RetraceReplayBuffer
+            dict_observations = isinstance(self.observation_space, spaces.Dict)
+            self.replay_buffer_class = DictRetraceReplayBuffer if dict_observations else RetraceReplayBuffer
         if not issubclass(self.replay_buffer_class, RetraceReplayBuffer):
             raise ValueError(
                 f"HMP: replay_buffer_class must be RetraceReplayBuffer or a subclass, got {self.replay_buffer_class}. "
@@ -386,28 +426,36 @@ class HMP(OffPolicyAlgorithm):
         self._record_statistics(statistics)
 
     def _target_evaluations(
-        self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor
+        self, observations: PyTorchObs, actions: th.Tensor, next_observations: PyTorchObs
     ) -> tuple[MixtureDistribution, th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """
         Everything the targets need, with one pass of the target actor and one of the target critic over the states
         and next states together (fewer, larger matmuls are faster on CPU).
 
-        :param observations: s_t, shape [B*T, *obs_shape].
+        :param observations: s_t, shape [B*T, *obs_shape] (per key for Dict observations).
         :param actions: Stored behaviour actions a_t, shape [B*T, D].
-        :param next_observations: s'_t, shape [B*T, *obs_shape].
+        :param next_observations: s'_t, shape [B*T, *obs_shape] (per key).
         :return: The target mixture at s'_t, N samples from it [N, B*T, D], their Q'(s'_t, a_j) [N, B*T],
-            log pi'(a_t|s_t) [B*T] and Q'(s_t, a_t) [B*T].
+            log pi'(a_t|s_t) [B*T] and Q'(s_t, a_t) [B*T] (the mean over the ``n_critics`` target critics).
         """
-        n_samples, n_states = self.n_action_samples, observations.shape[0]
+        n_samples, n_states = self.n_action_samples, actions.shape[0]
+
+        def concatenate(first: th.Tensor, second: th.Tensor) -> th.Tensor:
+            return th.cat([first, second])
+
+        def with_repeated_next(current: th.Tensor, following: th.Tensor) -> th.Tensor:
+            # s_t, then every s'_t once per sampled action (sample-major, as sampled_actions.flatten(0, 1)).
+            repeated = following.unsqueeze(0).expand(n_samples, *following.shape).flatten(0, 1)
+            return th.cat([current, repeated])
+
         with th.no_grad():
-            mixture = self.actor_target(th.cat([observations, next_observations]))
+            mixture = self.actor_target(_map_observations(concatenate, observations, next_observations))
             current, following = mixture.split(n_states)
             behaviour_log_probs_target = self.actor_target.log_prob(current, actions.unsqueeze(0)).squeeze(0)
             sampled_actions, _ = self.actor_target.sample(following, n_samples)
-            repeated = next_observations.unsqueeze(0).expand(n_samples, *next_observations.shape).flatten(0, 1)
-            critic_observations = th.cat([observations, repeated])
+            critic_observations = _map_observations(with_repeated_next, observations, next_observations)
             critic_actions = th.cat([actions, sampled_actions.flatten(0, 1)]).clamp(-1.0, 1.0)
-            q_values = self.critic_target(critic_observations, critic_actions)[0].squeeze(-1)
+            q_values = HMPPolicy.mean_q(self.critic_target(critic_observations, critic_actions))
             q_at_actions, sampled_q = q_values[:n_states], q_values[n_states:].view(n_samples, n_states)
         return following, sampled_actions, sampled_q, behaviour_log_probs_target, q_at_actions
 
@@ -446,8 +494,14 @@ class HMP(OffPolicyAlgorithm):
     def _gradient_step(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
         batch, length = sequences.mask.shape
         mask = sequences.mask.reshape(batch * length)
-        observations = sequences.observations.reshape(batch * length, -1)
-        next_observations = sequences.next_observations.reshape(batch * length, -1)
+
+        # The networks see [B*T, *obs_shape], the shape predict() gives them, so features extractors that use the
+        # observation's shape (CNNs, per-key extractors of Dict spaces) work the same in training.
+        def merge_batch_and_time(values: th.Tensor) -> th.Tensor:
+            return values.flatten(0, 1)
+
+        observations = _map_observations(merge_batch_and_time, sequences.observations)
+        next_observations = _map_observations(merge_batch_and_time, sequences.next_observations)
         actions = sequences.actions.reshape(batch * length, -1)
 
         # Policy evaluation (eq. 10): fit Q to Retrace targets. The N target-policy samples at the next states give
@@ -456,8 +510,10 @@ class HMP(OffPolicyAlgorithm):
             observations, actions, next_observations
         )
         targets = self._critic_targets(sequences, target_log_probs, target_q, sampled_q).reshape(batch * length)
-        q_values = self.critic(observations, actions.clamp(-1.0, 1.0))[0].squeeze(-1)
-        critic_loss = masked_mean((q_values - targets) ** 2, mask)
+        # Each of the n_critics Q-networks is fitted to the same targets; their mean is the Q-value elsewhere.
+        every_q = th.cat(self.critic(observations, actions.clamp(-1.0, 1.0)), dim=-1).T  # [n_critics, B*T]
+        critic_loss = masked_mean((every_q - targets) ** 2, mask).sum()
+        q_values = every_q.mean(0)
         check_finite_tensor("critic loss", critic_loss, self._n_updates, {"Q(s, a)": q_values, "Retrace targets": targets})
         self.critic.optimizer.zero_grad()
         critic_loss.backward()

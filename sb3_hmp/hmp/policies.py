@@ -8,18 +8,106 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
 from stable_baselines3.common.preprocessing import get_action_dim, preprocess_obs
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_hmp.common.components import ComponentFamily, DistributionParams, with_online_parameter
 from sb3_hmp.common.mixture import categorical_kl_divergence, mixture_log_prob
 from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS
-from sb3_hmp.hmp.component_specs import ACTIVATIONS, ComponentSpec, group_key, make_family, resolve_components
+from sb3_hmp.hmp.component_specs import (
+    ACTIVATION_NAMES,
+    ACTIVATIONS,
+    ComponentSpec,
+    group_key,
+    make_family,
+    resolve_components,
+)
 
 # Output layers start near zero so every component starts at its configured initial spread, whatever the state
 # (Acme initializes its policy heads the same way).
 OUTPUT_LAYER_INIT_SCALE = 1e-2
+DEFAULT_CRITIC_NET_ARCH = [256, 256]
+
+
+def _is_layer_widths(value: Any) -> bool:
+    return isinstance(value, list | tuple) and all(
+        isinstance(width, int) and not isinstance(width, bool) and width >= 1 for width in value
+    )
+
+
+def split_net_arch(net_arch: Any) -> tuple[list[int] | None, list[int] | None]:
+    """
+    Read SB3's ``net_arch``: a list gives the hidden layers of the actor's components and of the critic, a dict
+    ``dict(pi=..., qf=...)`` gives them separately (a missing key keeps that side's default).
+
+    :param net_arch: The value of ``policy_kwargs['net_arch']``.
+    :return: The components' default hidden layers and the critic's, None where ``net_arch`` does not set them.
+    :raises ValueError: Naming the field and the fix.
+    """
+    if net_arch is None:
+        return None, None
+    if isinstance(net_arch, dict):
+        unknown = sorted(set(net_arch) - {"pi", "qf"})
+        if unknown:
+            raise ValueError(
+                f"policy_kwargs['net_arch'] has keys {unknown}, but HMP's networks are the actor ('pi') and the "
+                "critic Q(s, a) ('qf'). Pass e.g. dict(pi=[200], qf=[256, 256])."
+            )
+        for key, value in net_arch.items():
+            if not _is_layer_widths(value):
+                raise ValueError(
+                    f"policy_kwargs['net_arch']['{key}'] must be a list of positive layer widths, got {value!r}. "
+                    "Pass e.g. [256, 256]."
+                )
+        pi, qf = net_arch.get("pi"), net_arch.get("qf")
+        return None if pi is None else list(pi), None if qf is None else list(qf)
+    if not _is_layer_widths(net_arch):
+        raise ValueError(
+            f"policy_kwargs['net_arch'] must be a list of positive layer widths or dict(pi=[...], qf=[...]), got "
+            f"{net_arch!r}. Pass e.g. [256, 256]."
+        )
+    return list(net_arch), list(net_arch)
+
+
+def activation_name(activation_fn: Any) -> str:
+    """
+    :param activation_fn: SB3's ``activation_fn``: a torch activation class such as ``nn.ReLU``.
+    :return: The component activation name it maps to (``nn.ELU`` -> ``"elu"``, ``nn.LeakyReLU`` -> ``"leaky_relu"``,
+        ``nn.Tanh`` -> ``"tanh"``, ``nn.ReLU`` -> ``"relu"``).
+    :raises ValueError: For anything else, naming the field and the choices.
+    """
+    choices = ", ".join(f"nn.{activation.__name__}" for activation in ACTIVATION_NAMES)
+    if isinstance(activation_fn, nn.Module):
+        raise ValueError(
+            f"policy_kwargs['activation_fn'] must be a class, got the instance {activation_fn!r}. "
+            f"Pass the class, e.g. nn.{type(activation_fn).__name__}."
+        )
+    if activation_fn not in ACTIVATION_NAMES:
+        name = getattr(activation_fn, "__name__", repr(activation_fn))
+        raise ValueError(
+            f"policy_kwargs['activation_fn'] is {name}, which the mixture's components cannot express (their "
+            f"activations are named in specs so that YAML can hold them: {sorted(ACTIVATIONS)}). Pass one of "
+            f"{choices}, or set the critic's alone with critic_activation_fn."
+        )
+    return ACTIVATION_NAMES[activation_fn]
+
+
+def check_policy_structure(n_critics: Any, share_features_extractor: Any) -> None:
+    """
+    :raises ValueError: For an ``n_critics`` that is not a positive integer, or ``share_features_extractor=True``.
+    """
+    if isinstance(n_critics, bool) or not isinstance(n_critics, int) or n_critics < 1:
+        raise ValueError(
+            f"policy_kwargs['n_critics'] must be a positive integer, got {n_critics!r}. Pass 1 (HMP's default), or e.g. "
+            "2 for an ensemble whose mean gives V(s) and the E-step's Q-values."
+        )
+    if share_features_extractor is not False:
+        raise ValueError(
+            f"policy_kwargs['share_features_extractor'] must be False, got {share_features_extractor!r}: HMP gives the "
+            "actor and the critic each their own features extractor (and target copy), trained by their own losses. "
+            "Pass share_features_extractor=False or leave it out."
+        )
 
 
 class ComponentGroupNetwork(nn.Module):
@@ -125,6 +213,7 @@ class MixtureActor(nn.Module):
     :param selector: ``"conditional"`` for pi^H(i|s), ``"unconditional"`` for state-independent logits pi^H(i).
     :param selector_net_arch: Hidden layers of the conditional selector.
     :param ball_radius: Radius delta of the pseudo-densities (eq. 9).
+    :param normalize_images: Whether to divide image observations by 255.
     """
 
     optimizer: th.optim.Optimizer
@@ -140,9 +229,11 @@ class MixtureActor(nn.Module):
         selector: str = "conditional",
         selector_net_arch: list[int] | None = None,
         ball_radius: float = DEFAULT_BALL_RADIUS,
+        normalize_images: bool = True,
     ) -> None:
         super().__init__()
         self.features_extractor = features_extractor
+        self.normalize_images = normalize_images
         self.action_dim = action_dim
         self.ball_radius = ball_radius
         keys: dict[tuple, list[int]] = {}
@@ -214,7 +305,8 @@ class MixtureActor(nn.Module):
 
     def forward(self, obs: PyTorchObs) -> MixtureDistribution:
         # SB3's preprocessing: casts to float32 (envs such as Metaworld return float64) and normalizes images.
-        features = self.features_extractor(preprocess_obs(obs, self.features_extractor._observation_space))
+        observation_space = self.features_extractor._observation_space
+        features = self.features_extractor(preprocess_obs(obs, observation_space, self.normalize_images))
         if self.selector == "conditional":
             selector_logits = self.selector_net(features)
         else:
@@ -307,13 +399,23 @@ class HMPPolicy(BasePolicy):
     :param observation_space: Observation space.
     :param action_space: Action space (a bounded Box).
     :param lr_schedule: Schedule of the policy learning rate (the default of components without their own).
+    :param net_arch: SB3's ``net_arch``: a list of hidden widths for every component without a ``net_arch`` of its
+        own and for the critic, or ``dict(pi=[...], qf=[...])`` for each side (None: components [200], critic
+        [256, 256]). ``critic_net_arch`` wins over it for the critic; the selector keeps ``selector_net_arch``.
+    :param activation_fn: SB3's ``activation_fn``: the activation class of every component without an ``activation``
+        of its own (``nn.ELU``, ``nn.LeakyReLU``, ``nn.Tanh`` or ``nn.ReLU``) and of the critic (None: components
+        ELU, critic ReLU). ``critic_activation_fn`` wins over it for the critic.
     :param components: A preset name (``"MPO"``, ``"RHPO"``, ``"NC2"``, ``"NC9"``, ``"NKCD"``, ...), ``"random:K"``, or a
         list of component specs (see ``sb3_hmp.hmp.component_specs``).
     :param selector: ``"conditional"`` (pi^H(i|s)) or ``"unconditional"`` (state-independent logits).
     :param selector_net_arch: Hidden layers of the conditional selector.
-    :param critic_net_arch: Hidden layers of the critic.
-    :param critic_activation_fn: Activation of the critic.
+    :param critic_net_arch: Hidden layers of the critic (None: from ``net_arch``, else [256, 256]).
+    :param critic_activation_fn: Activation of the critic (None: ``activation_fn``, else ReLU).
     :param critic_learning_rate: Learning rate of the critic (None: the policy learning rate).
+    :param n_critics: Number of Q-networks, each fitted to the same Retrace targets; their mean is the Q-value used
+        everywhere else (targets, E-step, deterministic actions). 1 (Acme's MPO); SB3's SAC uses 2 for its minimum,
+        which HMP does not take.
+    :param share_features_extractor: Must be False: the actor and the critic each have their own features extractor.
     :param ball_radius: Radius delta of the pseudo-densities of discrete components (eq. 9).
     :param random_components_seed: Seed of ``"random:K"`` draws.
     :param deterministic_selector_threshold: ``predict(deterministic=True)`` considers the modes of the components
@@ -331,12 +433,16 @@ class HMPPolicy(BasePolicy):
         observation_space: spaces.Space,
         action_space: spaces.Box,
         lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] | None = None,
         components: str | list[dict[str, Any]] = "NKCD",
         selector: str = "conditional",
         selector_net_arch: list[int] | None = None,
         critic_net_arch: list[int] | None = None,
-        critic_activation_fn: type[nn.Module] = nn.ReLU,
+        critic_activation_fn: type[nn.Module] | None = None,
         critic_learning_rate: float | None = None,
+        n_critics: int = 1,
+        share_features_extractor: bool = False,
         ball_radius: float = DEFAULT_BALL_RADIUS,
         random_components_seed: int | None = None,
         deterministic_selector_threshold: float = 0.1,
@@ -364,11 +470,21 @@ class HMPPolicy(BasePolicy):
                 "0.1 considers every component the selector picks at least one time in ten."
             )
         self.deterministic_selector_threshold = float(deterministic_selector_threshold)
-        self.component_specs = resolve_components(components, random_components_seed)
+        check_policy_structure(n_critics, share_features_extractor)
+        components_net_arch, critic_default_net_arch = split_net_arch(net_arch)
+        component_defaults: dict[str, Any] = {}
+        if components_net_arch is not None:
+            component_defaults["net_arch"] = components_net_arch
+        if activation_fn is not None:
+            component_defaults["activation"] = activation_name(activation_fn)
+        self.component_specs = resolve_components(components, random_components_seed, component_defaults)
         self.selector = selector
         self.selector_net_arch = selector_net_arch
-        self.critic_net_arch = [256, 256] if critic_net_arch is None else critic_net_arch
-        self.critic_activation_fn = critic_activation_fn
+        if critic_net_arch is None:
+            critic_net_arch = DEFAULT_CRITIC_NET_ARCH if critic_default_net_arch is None else critic_default_net_arch
+        self.critic_net_arch = list(critic_net_arch)
+        self.critic_activation_fn = critic_activation_fn or activation_fn or nn.ReLU
+        self.n_critics = n_critics
         self.critic_learning_rate = critic_learning_rate
         self.ball_radius = float(ball_radius)
         self.random_components_seed = random_components_seed
@@ -384,6 +500,7 @@ class HMPPolicy(BasePolicy):
             self.selector,
             self.selector_net_arch,
             self.ball_radius,
+            self.normalize_images,
         ).to(self.device)
 
     def _make_critic(self) -> ContinuousCritic:
@@ -396,7 +513,7 @@ class HMPPolicy(BasePolicy):
             features_dim=features_extractor.features_dim,
             activation_fn=self.critic_activation_fn,
             normalize_images=self.normalize_images,
-            n_critics=1,
+            n_critics=self.n_critics,
             share_features_extractor=False,
         ).to(self.device)
 
@@ -443,6 +560,7 @@ class HMPPolicy(BasePolicy):
                 critic_net_arch=self.critic_net_arch,
                 critic_activation_fn=self.critic_activation_fn,
                 critic_learning_rate=self.critic_learning_rate,
+                n_critics=self.n_critics,
                 ball_radius=self.ball_radius,
                 random_components_seed=self.random_components_seed,
                 deterministic_selector_threshold=self.deterministic_selector_threshold,
@@ -491,9 +609,17 @@ class HMPPolicy(BasePolicy):
             if isinstance(observation, dict)
             else repeat(observation)
         )
-        q_values = self.critic(repeated, modes.flatten(0, 1))[0].view(n_components, n_states)
+        q_values = self.mean_q(self.critic(repeated, modes.flatten(0, 1))).view(n_components, n_states)
         best = q_values.masked_fill(~eligible, -th.inf).argmax(0)
         return modes[best, states], best
+
+    @staticmethod
+    def mean_q(q_values: tuple[th.Tensor, ...]) -> th.Tensor:
+        """
+        :param q_values: The outputs of the ``n_critics`` Q-networks, each of shape [B, 1].
+        :return: Their mean, shape [B]: the Q-value of an ensemble (with one critic, its output).
+        """
+        return th.cat(q_values, dim=-1).mean(-1)
 
     def act_with_log_prob(self, observation: PyTorchObs) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """
@@ -514,3 +640,63 @@ class HMPPolicy(BasePolicy):
 
 
 MlpPolicy = HMPPolicy
+
+
+class MultiInputPolicy(HMPPolicy):
+    """
+    ``HMPPolicy`` for Dict observations: SB3's ``CombinedExtractor`` (an MLP-ready flattening of each vector key, a
+    CNN for each image key, concatenated) feeds the selector and the components, and a second one feeds the critic.
+    The parameters are those of ``HMPPolicy``.
+
+    :param observation_space: A ``gymnasium.spaces.Dict`` observation space.
+    :param action_space: Action space (a bounded Box).
+    :param lr_schedule: Schedule of the policy learning rate.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] | None = None,
+        components: str | list[dict[str, Any]] = "NKCD",
+        selector: str = "conditional",
+        selector_net_arch: list[int] | None = None,
+        critic_net_arch: list[int] | None = None,
+        critic_activation_fn: type[nn.Module] | None = None,
+        critic_learning_rate: float | None = None,
+        n_critics: int = 1,
+        share_features_extractor: bool = False,
+        ball_radius: float = DEFAULT_BALL_RADIUS,
+        random_components_seed: int | None = None,
+        deterministic_selector_threshold: float = 0.1,
+        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=net_arch,
+            activation_fn=activation_fn,
+            components=components,
+            selector=selector,
+            selector_net_arch=selector_net_arch,
+            critic_net_arch=critic_net_arch,
+            critic_activation_fn=critic_activation_fn,
+            critic_learning_rate=critic_learning_rate,
+            n_critics=n_critics,
+            share_features_extractor=share_features_extractor,
+            ball_radius=ball_radius,
+            random_components_seed=random_components_seed,
+            deterministic_selector_threshold=deterministic_selector_threshold,
+            features_extractor_class=features_extractor_class,
+            features_extractor_kwargs=features_extractor_kwargs,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+        )

@@ -2,9 +2,12 @@
 
 import numpy as np
 import pytest
+import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
-from sb3_hmp.common.buffers import RetraceReplayBuffer
+from sb3_hmp.common.buffers import DictRetraceReplayBuffer, RetraceReplayBuffer
+from sb3_hmp.common.numerical_guards import NonFiniteValueError
 
 GAMMA = 0.9
 
@@ -155,3 +158,79 @@ def test_a_reset_outside_an_episode_end_cuts_the_sequences():
     for b in range(64):
         ids = sequences.observations[b, sequences.mask[b] > 0, 0]
         assert not ((ids < 10).any() and (ids >= 10).any())
+
+
+DICT_SPACE = spaces.Dict(
+    {"ids": spaces.Box(-np.inf, np.inf, (2,), np.float32), "grid": spaces.Box(-np.inf, np.inf, (2, 3), np.float32)}
+)
+
+
+def _as_dict(observations):
+    """The Dict observation of the array observation (step id, env): ``ids`` as is, ``grid`` a matrix made from it."""
+    observations = np.asarray(observations, np.float32)
+    grid = observations[:, :, None] * np.array([1.0, 10.0, 100.0], np.float32)  # [n_envs, 2, 3]
+    return {"ids": observations, "grid": grid}
+
+
+class _DictStepper:
+    """Feeds a DictRetraceReplayBuffer the Dict form of every step given to a plain buffer by ``step``."""
+
+    def __init__(self, plain, dict_buffer):
+        self.plain, self.dict_buffer = plain, dict_buffer
+        self.pending_behaviour_log_probs = None
+
+    def add(self, obs, next_obs, action, reward, done, infos):
+        for buffer in (self.plain, self.dict_buffer):
+            buffer.pending_behaviour_log_probs = self.pending_behaviour_log_probs
+        self.dict_buffer.add(_as_dict(obs), _as_dict(next_obs), action, reward, done, infos)
+        self.plain.add(obs, next_obs, action, reward, done, infos)
+
+    def __getattr__(self, name):
+        return getattr(self.plain, name)
+
+
+@pytest.mark.parametrize("n_envs, n_steps", [(1, 40), (3, 300)])
+def test_dict_observations_are_stored_per_key_with_the_same_sequences(n_envs, n_steps):
+    plain = make_buffer(buffer_size=37, n_envs=n_envs)
+    dict_buffer = DictRetraceReplayBuffer(37, DICT_SPACE, plain.action_space, "cpu", n_envs, squash_steps=2, gamma=GAMMA)
+    fill_random(_DictStepper(plain, dict_buffer), n_steps, np.random.default_rng(n_envs))
+    assert dict_buffer.observations["grid"].shape == (plain.buffer_size, n_envs, 2, 3)
+    np.testing.assert_array_equal(dict_buffer.observations["ids"], plain.observations)
+    np.testing.assert_array_equal(dict_buffer.next_observations["ids"], plain.next_observations)
+    np.testing.assert_array_equal(dict_buffer.behaviour_log_probs, plain.behaviour_log_probs)
+    assert not np.isnan(dict_buffer.behaviour_log_probs[: dict_buffer.pos]).any()
+
+    np.random.seed(5)
+    expected = plain.sample_sequences(64, 6)
+    np.random.seed(5)
+    sequences = dict_buffer.sample_sequences(64, 6)
+    for name in ("actions", "rewards", "discounts", "terminations", "continues", "behaviour_log_probs", "mask"):
+        # Rows past the write head are masked and hold NaN behaviour log-probs in both.
+        th.testing.assert_close(getattr(sequences, name), getattr(expected, name), rtol=0, atol=0, equal_nan=True)
+    for field in ("observations", "next_observations"):
+        by_key = getattr(sequences, field)
+        assert set(by_key) == {"ids", "grid"} and by_key["grid"].shape == (64, 6, 2, 3)
+        assert th.equal(by_key["ids"], getattr(expected, field))
+        assert th.equal(by_key["grid"][..., 1, 2], 100.0 * getattr(expected, field)[..., 1])
+
+    samples = dict_buffer.sample(16)  # SB3's one-step API
+    assert isinstance(samples, DictReplayBufferSamples) and samples.observations["grid"].shape == (16, 2, 3)
+    assert samples.discounts is not None
+    distance_to_gamma_powers = np.abs(samples.discounts.numpy() - np.array([GAMMA**2, GAMMA])).min(axis=1)
+    assert distance_to_gamma_powers.max() < 1e-6
+
+
+def test_buffer_classes_name_the_one_for_the_observation_space():
+    with pytest.raises(ValueError, match="RetraceReplayBuffer: observation space Dict is stored by DictRetraceReplayBuffer"):
+        RetraceReplayBuffer(10, DICT_SPACE, spaces.Box(-1, 1, (1,)))
+    with pytest.raises(ValueError, match="DictRetraceReplayBuffer: observation space Box is stored by RetraceReplayBuffer"):
+        DictRetraceReplayBuffer(10, spaces.Box(-1, 1, (2,)), spaces.Box(-1, 1, (1,)))
+
+
+def test_a_non_finite_dict_observation_names_its_key_and_is_not_stored():
+    buffer = DictRetraceReplayBuffer(10, DICT_SPACE, spaces.Box(-1, 1, (1,)), "cpu", 1, squash_steps=1, gamma=GAMMA)
+    next_obs = _as_dict([[1.0, 0.0]])
+    next_obs["grid"][0, 1, 2] = np.nan
+    with pytest.raises(NonFiniteValueError, match=r"non-finite next observation\['grid'\] \(1 NaN\) returned by env.step"):
+        buffer.add(_as_dict([[0.0, 0.0]]), next_obs, np.zeros((1, 1)), np.ones(1), np.zeros(1), [{}])
+    assert buffer.pos == 0 and not buffer._finished[0]

@@ -4,9 +4,10 @@ import zipfile
 
 import numpy as np
 import pytest
-from stable_baselines3 import SAC
+from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
+from torch import nn
 
 from sb3_hmp import HMP
 from sb3_hmp.common.checkpoints import save_checkpoint
@@ -18,7 +19,11 @@ TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arc
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(policy="CnnPolicy"), r"policy is unknown: 'CnnPolicy'. Use one of \['MlpPolicy'\]"),
+        (dict(policy="CnnPolicy"), r"policy 'CnnPolicy' is not provided. .*features_extractor_class=.*NatureCNN"),
+        (dict(policy="SacPolicy"), r"policy is unknown: 'SacPolicy'. Use one of \['MlpPolicy', 'MultiInputPolicy'\]"),
+        (dict(env=None), "env is None, so there are no spaces to build the networks from. Pass an env"),
+        (dict(optimize_memory_usage=True), "optimize_memory_usage cannot be True: .* Pass optimize_memory_usage=False"),
+        (dict(optimize_memory_usage="no"), "optimize_memory_usage must be True or False"),
         (dict(policy=None), "policy must be a policy name or an HMPPolicy subclass"),
         (dict(learning_rate=-1.0), "learning_rate must be a positive number or a schedule"),
         (dict(buffer_size=0), "buffer_size must be a positive integer"),
@@ -37,6 +42,18 @@ TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arc
         (dict(policy_kwargs=dict(selector_net_arch=[0])), r"policy_kwargs\['selector_net_arch'\] must be a list of positive"),
         (dict(policy_kwargs=dict(critic_net_arch="big")), r"policy_kwargs\['critic_net_arch'\] must be a list of positive"),
         (dict(replay_buffer_class=ReplayBuffer), "replay_buffer_class must be RetraceReplayBuffer or a subclass"),
+        (dict(replay_buffer_class=HerReplayBuffer), "replay_buffer_class cannot be HerReplayBuffer. HER relabels the goals"),
+        (
+            dict(replay_buffer_kwargs=dict(optimize_memory_usage=False)),
+            r"replay_buffer_kwargs\['optimize_memory_usage'\] is set by the algorithm .* HMP\(optimize_memory_usage=",
+        ),
+        (dict(policy_kwargs=dict(net_arch=[64, 0])), r"policy_kwargs\['net_arch'\] must be a list of positive layer widths"),
+        (dict(policy_kwargs=dict(net_arch=dict(pi=[64], vf=[64]))), r"policy_kwargs\['net_arch'\] has keys \['vf'\]"),
+        (dict(policy_kwargs=dict(net_arch=dict(qf="wide"))), r"policy_kwargs\['net_arch'\]\['qf'\] must be a list"),
+        (dict(policy_kwargs=dict(activation_fn=nn.SiLU)), r"policy_kwargs\['activation_fn'\] is SiLU, which .* nn.ELU"),
+        (dict(policy_kwargs=dict(activation_fn=nn.ReLU())), r"policy_kwargs\['activation_fn'\] must be a class"),
+        (dict(policy_kwargs=dict(n_critics=0)), r"policy_kwargs\['n_critics'\] must be a positive integer"),
+        (dict(policy_kwargs=dict(share_features_extractor=True)), r"policy_kwargs\['share_features_extractor'\] must be"),
     ],
     ids=lambda value: None,
 )

@@ -40,17 +40,18 @@ BOX_ACT = spaces.Box(-1, 1, (2,), np.float32)
 
 
 @pytest.mark.parametrize(
-    "observation_space, action_space, match",
+    "policy, observation_space, action_space, match",
     [
-        (BOX_OBS, spaces.Discrete(3), "must be a gymnasium.spaces.Box"),
-        (BOX_OBS, spaces.Box(-np.inf, np.inf, (2,), np.float32), "must be bounded"),
-        (spaces.Dict({"a": BOX_OBS}), BOX_ACT, "Dict observations are not supported"),
-        (spaces.Box(0, 255, (16, 16, 3), np.uint8), BOX_ACT, "image observations are not supported"),
+        ("MlpPolicy", BOX_OBS, spaces.Discrete(3), "must be a gymnasium.spaces.Box"),
+        ("MlpPolicy", BOX_OBS, spaces.Box(-np.inf, np.inf, (2,), np.float32), "must be bounded"),
+        ("MlpPolicy", spaces.Dict({"a": BOX_OBS}), BOX_ACT, "Dict observations need policy='MultiInputPolicy'"),
+        ("MultiInputPolicy", BOX_OBS, BOX_ACT, "MultiInputPolicy .* needs Dict observations, got Box. Use policy='MlpPolicy'"),
+        ("MlpPolicy", spaces.Box(0, 255, (16, 16, 3), np.uint8), BOX_ACT, "image observations need a CNN features extractor"),
     ],
 )
-def test_bad_spaces_are_rejected_before_training(observation_space, action_space, match):
+def test_bad_spaces_are_rejected_before_training(policy, observation_space, action_space, match):
     with pytest.raises(ValueError, match=match):
-        HMP("MlpPolicy", _SpaceEnv(observation_space, action_space))
+        HMP(policy, _SpaceEnv(observation_space, action_space))
 
 
 @pytest.mark.parametrize(
