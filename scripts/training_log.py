@@ -1,0 +1,74 @@
+"""
+SB3's stdout tables (what a verbose rl-zoo run prints every few episodes) as one CSV row per table, keyed by the full
+logger names (``train/selector_activation/0_gaussian``, ``rollout/selected_2_categorical``, ...), so that the
+selector, spread and trust-region statistics of a finished run can be kept beside its evaluations and plotted.
+
+Usage: python scripts/training_log.py logs/results-dmc/stdout/000_hmp_nkcd_...log -o training_log.csv [--keys K ...]
+"""
+
+import argparse
+import csv
+import re
+import sys
+from pathlib import Path
+
+ROW = re.compile(r"^\|\s*(\S[^|]*?)\s*\|\s*([^|]*?)\s*\|$")
+
+
+def parse_tables(text: str) -> list[dict[str, float]]:
+    """
+    :param text: The output of a run.
+    :return: One dict per printed table, ``group/key -> value``, numbers only (strings such as ``n/a`` are dropped).
+    """
+    tables: list[dict[str, float]] = []
+    current: dict[str, float] | None = None
+    group = ""
+    for line in text.splitlines():
+        if line.startswith("----"):
+            if current:
+                tables.append(current)
+            current = {}
+            continue
+        match = ROW.match(line)
+        if match is None or current is None:
+            continue
+        key, value = match.groups()
+        if value == "" and key.endswith("/"):  # a group header, e.g. "| train/ |  |"
+            group = key
+            continue
+        try:
+            current[f"{group}{key}"] = float(value)
+        except ValueError:
+            pass
+    if current:
+        tables.append(current)
+    return [table for table in tables if "time/total_timesteps" in table]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("log", type=Path, help="a run's stdout")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="CSV to write")
+    parser.add_argument("--keys", nargs="*", default=None, help="columns to keep (default: all)")
+    args = parser.parse_args(argv)
+    if not args.log.is_file():
+        parser.error(f"{args.log}: no such file. Pass the stdout of a run, e.g. logs/results-dmc/stdout/000_....log.")
+    tables = parse_tables(args.log.read_text())
+    if not tables:
+        parser.error(f"{args.log} holds no SB3 logger tables (was the run verbose?).")
+    columns = ["time/total_timesteps"] + sorted(
+        {key for table in tables for key in table} - {"time/total_timesteps"}
+        if args.keys is None
+        else [key for key in args.keys if key != "time/total_timesteps"]
+    )
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    with args.output.open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(tables)
+    print(f"{len(tables)} tables, {len(columns)} columns -> {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

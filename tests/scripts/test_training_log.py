@@ -1,0 +1,61 @@
+"""scripts/training_log.py reads back what SB3's own stdout logger prints."""
+
+import importlib.util
+import io
+from pathlib import Path
+
+import pytest
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
+
+ROOT = Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("training_log", ROOT / "scripts" / "training_log.py")
+assert spec is not None and spec.loader is not None
+training_log = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(training_log)
+
+
+def sb3_output(dumps: list[dict[str, object]]) -> str:
+    stream = io.StringIO()
+    output = HumanOutputFormat(stream, max_length=60)
+    logger = Logger(folder=None, output_formats=[output])
+    for values in dumps:
+        for key, value in values.items():
+            logger.record(key, value)
+        logger.dump()
+    return "Using cpu device\n" + stream.getvalue() + "Eval num_timesteps=10000, episode_reward=1.0\n"
+
+
+def test_every_table_becomes_one_row_with_full_key_names(tmp_path):
+    text = sb3_output(
+        [
+            {
+                "time/total_timesteps": 4000,
+                "train/selector_activation/0_gaussian": 0.25,
+                "rollout/selected_1_categorical": 0.7,
+            },
+            {"time/total_timesteps": 8000, "train/selector_activation/0_gaussian": 0.5, "train/kl_over_epsilon/selector": 1.5},
+            {"eval/mean_reward": 3.0},  # no timestep: not a training table
+        ]
+    )
+    tables = training_log.parse_tables(text)
+    assert tables == [
+        {"time/total_timesteps": 4000.0, "train/selector_activation/0_gaussian": 0.25, "rollout/selected_1_categorical": 0.7},
+        {"time/total_timesteps": 8000.0, "train/selector_activation/0_gaussian": 0.5, "train/kl_over_epsilon/selector": 1.5},
+    ]
+    log = tmp_path / "run.log"
+    log.write_text(text)
+    output = tmp_path / "log.csv"
+    assert training_log.main([str(log), "-o", str(output), "--keys", "train/selector_activation/0_gaussian"]) == 0
+    assert output.read_text().splitlines() == [
+        "time/total_timesteps,train/selector_activation/0_gaussian",
+        "4000.0,0.25",
+        "8000.0,0.5",
+    ]
+
+
+def test_a_log_without_tables_is_refused(tmp_path):
+    log = tmp_path / "quiet.log"
+    log.write_text("Using cpu device\n")
+    with pytest.raises(SystemExit):
+        training_log.main([str(log), "-o", str(tmp_path / "out.csv")])
+    assert not (tmp_path / "out.csv").exists()
