@@ -56,11 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     tables = parse_tables(args.log.read_text())
     if not tables:
         parser.error(f"{args.log} holds no SB3 logger tables (was the run verbose?).")
-    columns = ["time/total_timesteps"] + sorted(
-        {key for table in tables for key in table} - {"time/total_timesteps"}
-        if args.keys is None
-        else [key for key in args.keys if key != "time/total_timesteps"]
-    )
+    wanted = {key for table in tables for key in table} if args.keys is None else set(args.keys)
+    columns = ["time/total_timesteps", *sorted(wanted - {"time/total_timesteps"})]
     args.output.parent.mkdir(parents=True, exist_ok=True)
     with args.output.open("w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=columns, extrasaction="ignore")
