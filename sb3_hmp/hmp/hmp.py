@@ -19,7 +19,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
-from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 
 from sb3_hmp.common.buffers import DictRetraceReplayBuffer, RetraceReplayBuffer, RetraceSequenceSamples
 from sb3_hmp.common.mixture import mixture_log_prob
@@ -370,6 +370,9 @@ class HMP(OffPolicyAlgorithm):
             assert self._rollout_selection_counts is not None
             self._rollout_selection_counts += np.bincount(chosen.cpu().numpy(), minlength=self.actor.n_components)
         self.replay_buffer.pending_behaviour_log_probs = log_probs
+        # The mixture acts on flat [n_envs, D] actions; the env (and the box bounds) take the action space's shape.
+        action_shape: tuple[int, ...] = self.action_space.shape  # type: ignore[assignment]
+        buffer_actions = buffer_actions.reshape((n_envs, *action_shape))
         # The buffer keeps the raw sample (its density is log_probs); env and critic see it clipped to the box.
         env_actions = self.policy.unscale_action(np.clip(buffer_actions, -1.0, 1.0))
         return env_actions, buffer_actions
@@ -420,10 +423,15 @@ class HMP(OffPolicyAlgorithm):
                 statistics[key].append(value)
             self._n_updates += 1
             if self._n_updates % self.target_update_interval == 0:
-                polyak_update(self.actor.parameters(), self.actor_target.parameters(), 1.0)
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), 1.0)
+                self._copy_to_targets()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self._record_statistics(statistics)
+
+    def _copy_to_targets(self) -> None:
+        """Hard copies of the actor and the critic, with the running statistics of any batch norm layers."""
+        for online, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+            polyak_update(online.parameters(), target.parameters(), 1.0)
+            polyak_update(get_parameters_by_name(online, ["running_"]), get_parameters_by_name(target, ["running_"]), 1.0)
 
     def _target_evaluations(
         self, observations: PyTorchObs, actions: th.Tensor, next_observations: PyTorchObs

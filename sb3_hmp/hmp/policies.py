@@ -522,10 +522,13 @@ class HMPPolicy(BasePolicy):
         self.actor_target = self._make_actor()
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.actor_target.requires_grad_(False)
+        # Targets are evaluated, never trained: dropout off, batch norm with the running statistics copied to them.
+        self.actor_target.train(False)
         self.critic = self._make_critic()
         self.critic_target = self._make_critic()
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
+        self.critic_target.train(False)
 
         default_lr = lr_schedule(1)
         # One parameter group per component so each keeps its own learning rate (paper section 5.3).
@@ -636,6 +639,8 @@ class HMPPolicy(BasePolicy):
     def set_training_mode(self, mode: bool) -> None:
         self.actor.train(mode)
         self.critic.train(mode)
+        self.actor_target.train(False)
+        self.critic_target.train(False)
         self.training = mode
 
 
