@@ -3,11 +3,15 @@ HMP learns with fixed seeds, and its deterministic action acts like the policy: 
 cartpole-swingup at the settings of zoo_configs/hmp.yml in the slow one.
 """
 
+import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_hmp import HMP
+from sb3_hmp.common.components import GaussianFamily
+from sb3_hmp.common.components.discrete import DiscreteFamily
 
 # The Pendulum-v1 entry of zoo_configs/hmp.yml, with a small critic so the run fits in CI.
 PENDULUM = dict(learning_rate=1e-3, target_update_interval=25, learning_starts=1000, seed=0)
@@ -28,6 +32,33 @@ def evaluate_both_ways(model: HMP, env_id: str, n_episodes: int = 10) -> tuple[f
 def at_least_nine_tenths_of(deterministic: float, stochastic: float) -> bool:
     """0.9 x stochastic for positive returns; within 10% of its magnitude below it for negative ones."""
     return deterministic >= stochastic - 0.1 * abs(stochastic)
+
+
+def fraction_where_the_top_components_mode_differs(model: HMP, env_id: str, n_steps: int = 200) -> float:
+    """
+    The former deterministic rule, the clipped mean or most likely bin of the selector's favourite alone, against
+    ``predict(deterministic=True)`` along one deterministic episode: the share of states where they differ by > 0.05.
+    """
+    env = make_vec_env(env_id, seed=7)
+    observation, differing = env.reset(), 0
+    for _ in range(n_steps):
+        with th.no_grad():
+            observation_tensor, _ = model.policy.obs_to_tensor(observation)
+            mixture = model.actor(observation_tensor)
+            modes = []
+            for family, params in zip(model.actor.families, mixture.group_params, strict=True):
+                if isinstance(family, GaussianFamily):
+                    modes.append(params["mean"].clamp(-1, 1))
+                else:
+                    assert isinstance(family, DiscreteFamily)
+                    bin_log_probs = family.bin_log_probs(params)
+                    modes.append(family.centres(bin_log_probs)[bin_log_probs.argmax(-1)])
+            favourite = mixture.selector_log_probs.argmax(-1)
+            former = th.cat(modes)[favourite, th.arange(favourite.shape[0])]
+        action, _ = model.predict(observation, deterministic=True)
+        differing += int(np.abs(model.policy.scale_action(action) - former.numpy()).max() > 0.05)
+        observation, *_ = env.step(action)
+    return differing / n_steps
 
 
 def train_pendulum(components: str, steps: int) -> HMP:
@@ -59,3 +90,7 @@ def test_nc2_learns_cartpole_swingup_in_30k_steps():
     deterministic, stochastic = evaluate_both_ways(model, env_id, n_episodes=5)
     assert deterministic >= 500.0
     assert at_least_nine_tenths_of(deterministic, stochastic)
+    # A model on which the rule matters (on Pendulum the two rules differ in about 2% of the states only).
+    differing = fraction_where_the_top_components_mode_differs(model, env_id, n_steps=1000)
+    print(f"the former rule (the favourite's mode) differs in {differing:.0%} of the states")
+    assert differing >= 0.05
