@@ -334,6 +334,7 @@ class HMP(OffPolicyAlgorithm):
             "lambda": [f"train/lambda/{name}" for name in self.constraint_names],
             "kl_over_epsilon": [f"train/kl_over_epsilon/{name}" for name in self.constraint_names],
             "selector_activation": [f"train/selector_activation/{name}" for name in components],
+            "spread": [f"train/spread/{name}" for name in self.actor.spread_names()],
             "selected": [f"rollout/selected_{name}" for name in components],
         }
 
@@ -591,6 +592,7 @@ class HMP(OffPolicyAlgorithm):
             "multipliers": multipliers.detach(),
             "kl_relative": mean_kl.detach() / self.constraint_epsilons,
             "selector_activation": masked_mean(online_next.selector_log_probs.detach().exp().T, mask),
+            "spread": self.actor.spreads(online_next),
         }
 
     def _record_statistics(self, statistics: dict[str, list[th.Tensor]]) -> None:
@@ -606,6 +608,7 @@ class HMP(OffPolicyAlgorithm):
             ("lambda", self._per_constraint(means["multipliers"], np.mean)),
             ("kl_over_epsilon", self._per_constraint(means["kl_relative"], np.max)),
             ("selector_activation", means["selector_activation"]),
+            ("spread", means["spread"]),
         ):
             for key, value in zip(self._log_keys[group], values, strict=True):
                 self.logger.record(key, float(value))

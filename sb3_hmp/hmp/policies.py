@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_hmp.common.components import ComponentFamily, DistributionParams, with_online_parameter
+from sb3_hmp.common.components.discrete import DiscreteFamily
 from sb3_hmp.common.mixture import categorical_kl_divergence, mixture_log_prob
 from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS
 from sb3_hmp.hmp.component_specs import (
@@ -385,6 +386,37 @@ class MixtureActor(nn.Module):
             indices.append(th.arange(offset, offset + size, device=rows.device).repeat(n_variants)[rows])
             offset += size
         return DecoupledTerms(th.cat(target_log_probs), th.cat(log_probs), th.cat(kls), th.cat(indices))
+
+    SPREAD_PARAMETERS = ("std", "a", "b")
+
+    def spread_names(self) -> list[str]:
+        """:return: Names of the entries of ``spreads``, e.g. ``0_gaussian/std``, ``1_kumaraswamy/a``, ``2_c/entropy``."""
+        names, component_names, offset = [], self.component_names(), 0
+        for family, size in zip(self.families, self.group_sizes, strict=True):
+            kinds = [name for name in family.parameter_names if name in self.SPREAD_PARAMETERS]
+            kinds += ["entropy"] if family.is_discrete else []
+            names += [f"{component_names[offset + member]}/{kind}" for kind in kinds for member in range(size)]
+            offset += size
+        return names
+
+    def spreads(self, mixture: MixtureDistribution) -> th.Tensor:
+        """
+        How spread out each component is, averaged over states and action dimensions: a Gaussian's std, a
+        Kumaraswamy's a and b, a discrete head's bin entropy (nats), in the order of ``spread_names``.
+
+        :return: Shape [len(spread_names())], without gradient.
+        """
+        values = []
+        with th.no_grad():
+            for family, params in zip(self.families, mixture.group_params, strict=True):
+                for name in family.parameter_names:
+                    if name in self.SPREAD_PARAMETERS:
+                        values.append(params[name].flatten(1).mean(1))
+                if family.is_discrete:
+                    assert isinstance(family, DiscreteFamily)
+                    bin_log_probs = family.bin_log_probs(params)
+                    values.append(-(bin_log_probs.exp() * bin_log_probs).sum(-1).flatten(1).mean(1))
+        return th.cat(values)
 
     @staticmethod
     def selector_kl(target: MixtureDistribution, online: MixtureDistribution) -> th.Tensor:

@@ -158,6 +158,8 @@ def test_callbacks_progress_bar_and_logged_keys(tmp_path):
         "train/lambda/0_gaussian/mean",
         "train/kl_over_epsilon/1_kumaraswamy/a",
         "train/selector_activation/2_categorical",
+        "train/spread/1_kumaraswamy/b",
+        "train/spread/3_discrete_gaussian/entropy",
         "rollout/selected_3_discrete_gaussian",
     ):
         assert key in header, key

@@ -185,3 +185,22 @@ def test_components_keep_their_own_learning_rates():
     )
     rates = sorted(group["lr"] for group in policy.actor.optimizer.param_groups)
     assert rates == pytest.approx([2e-5, 2e-4, 2e-4, 2e-3])  # two components, the selector, one fast component
+
+
+def test_spreads_at_initialization_match_the_configured_spreads():
+    actor = MixtureActor(FlattenExtractor(OBS_SPACE), 3, 2, resolve_components("NKCD"), "conditional", [16])
+    spreads = dict(zip(actor.spread_names(), actor.spreads(actor(th.rand(5, 3))).tolist(), strict=True))
+    # The discrete Gaussian's bins at -1, -0.5, 0, 0.5, 1 under N(0, 1), normalized: its entropy by hand.
+    weights = np.exp(-0.5 * np.linspace(-1, 1, 5) ** 2)
+    weights /= weights.sum()
+    expected = {
+        "0_gaussian/std": 1.0,
+        "1_kumaraswamy/a": 1.0,
+        "1_kumaraswamy/b": 1.0,
+        "2_categorical/entropy": np.log(5),
+        "3_discrete_gaussian/std": 1.0,
+        "3_discrete_gaussian/entropy": -(weights * np.log(weights)).sum(),
+    }
+    assert spreads.keys() == expected.keys()
+    for name, value in expected.items():
+        assert spreads[name] == pytest.approx(value, abs=0.03), name
