@@ -32,18 +32,20 @@ COPIED_FILES = ("evaluations.npz", "*/args.yml", "*/config.yml", "*/command.txt"
 
 
 def collect(records: list[RunRecord], results: Path) -> list[Path]:
-    """Copy each finished run's small files to ``results/<algo>/<run folder>/``; unfinished runs are skipped."""
+    """
+    Copy each run's small files to ``results/<algo>/<run folder>/``. A run without its final model (still training,
+    or stopped) is copied as it stands, its evaluations so far, and tabled as unfinished.
+    """
     copied = []
     for record in records:
-        if not np.isfinite(record.wall_time_s):
-            continue  # still training: no final model yet
         target = results / record.algo / record.path.name
         for pattern in COPIED_FILES:
             for source in record.path.glob(pattern):
                 destination = target / source.relative_to(record.path)
                 destination.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(source, destination)
-        (target / WALL_TIME_FILE).write_text(json.dumps({"wall_time_s": record.wall_time_s}) + "\n")
+        wall_time = record.wall_time_s if np.isfinite(record.wall_time_s) else None
+        (target / WALL_TIME_FILE).write_text(json.dumps({"wall_time_s": wall_time}) + "\n")
         copied.append(target)
     return copied
 
@@ -57,7 +59,7 @@ def table(records: list[RunRecord]) -> str:
     for record in sorted(records, key=lambda r: (r.env_id, r.algo, r.seed)):
         anchors = PUBLISHED_AT_100K.get(record.env_id, {})
         task = record.env_id.removeprefix("sb3_hmp/dmc-").removesuffix("-v0")
-        minutes = f"{record.wall_time_s / 60:.0f}" if np.isfinite(record.wall_time_s) else "running"
+        minutes = f"{record.wall_time_s / 60:.0f}" if np.isfinite(record.wall_time_s) else "unfinished"
         lines.append(
             f"| {task} | {record.algo} | {record.seed} | {int(record.timesteps[-1])} | {record.mean_returns[-1]:.0f} "
             f"| {record.mean_returns.max():.0f} | {minutes} | {anchors.get('SAC', '')} | {anchors.get('MPO', '')} |"
@@ -95,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         collect(find_runs([folder]), args.results)
     records = find_runs([args.results])
     if not records:
-        parser.error(f"no finished runs under {args.results}; run `make benchmark-results` first.")
+        parser.error(f"no runs with evaluations under {args.results}; run `make benchmark-results` first.")
     write_between_markers(args.doc, table(records))
     if not args.no_plot:
         plot = [sys.executable, str(Path(__file__).with_name("plot_results.py")), "-f", str(args.results)]

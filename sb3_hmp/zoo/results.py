@@ -54,7 +54,8 @@ def _wall_time(run_folder: Path, env_id: str) -> float:
     # A run copied without its model (docs/results/) keeps its training time in a small file.
     recorded = run_folder / WALL_TIME_FILE
     if recorded.is_file():
-        return float(json.loads(recorded.read_text())["wall_time_s"])
+        value = json.loads(recorded.read_text())["wall_time_s"]
+        return float("nan") if value is None else float(value)  # None: copied before it finished
     # rl-zoo writes args.yml before training and the final model after it.
     args_files = sorted(run_folder.glob("*/args.yml"))
     model = run_folder / f"{env_id.replace('/', '-')}.zip"

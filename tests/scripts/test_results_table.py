@@ -31,7 +31,7 @@ def make_run(logs: Path, algo: str, returns: list[list[float]], training_s: floa
     return run
 
 
-def test_finished_runs_are_copied_without_models_and_tabled_with_their_anchors(tmp_path):
+def test_runs_are_copied_without_models_and_tabled_with_their_anchors(tmp_path):
     logs, results = tmp_path / "logs", tmp_path / "results"
     make_run(logs, "hmp_nc2", [[100.0, 120.0], [400.0, 420.0]], training_s=1800.0)
     make_run(logs, "sac", [[50.0, 60.0], [10.0, 30.0]], training_s=None)  # still training
@@ -43,11 +43,12 @@ def test_finished_runs_are_copied_without_models_and_tabled_with_their_anchors(t
     copied = results / "hmp_nc2" / "sb3_hmp-dmc-cartpole-swingup-v0_1"
     assert (copied / "evaluations.npz").is_file() and (copied / "sb3_hmp-dmc-cartpole-swingup-v0" / "args.yml").is_file()
     assert not list(results.rglob("*.zip"))
-    assert not (results / "sac").exists()
     text = document.read_text()
     assert "old" not in text and text.endswith("\n\nAfter.\n")
     # final = mean of the last evaluation, best = the best mean, 1800 s = 30 min, cartpole's anchors.
     assert "| cartpole-swingup | hmp_nc2 | 3 | 20000 | 410 | 410 | 30 | 829 | 792 |" in text
+    # A run without its final model is kept with its evaluations so far, and said to be unfinished.
+    assert "| cartpole-swingup | sac | 3 | 20000 | 20 | 55 | unfinished | 829 | 792 |" in text
 
 
 def test_a_document_without_markers_is_refused_and_left_unchanged(tmp_path):
