@@ -171,8 +171,8 @@ def validate_hmp_entry(entry: dict[str, Any], where: str) -> None:
     n_envs = entry.get("n_envs", 1)
     if not isinstance(n_envs, int) or isinstance(n_envs, bool) or n_envs < 1:
         raise ValueError(f"{where}.n_envs must be a positive integer, got {n_envs!r}.")
-    if "policy" in entry and entry["policy"] != "MlpPolicy":
-        raise ValueError(f"{where}.policy must be 'MlpPolicy' (HMP's only policy), got {entry['policy']!r}.")
+    if "policy" in entry and entry["policy"] not in HMP.policy_aliases:
+        raise ValueError(f"{where}.policy must be one of {sorted(HMP.policy_aliases)}, got {entry['policy']!r}.")
     for key, value in entry.items():
         if key in defaults and key != "policy_kwargs":
             _check_value(key, value, defaults[key], where)
