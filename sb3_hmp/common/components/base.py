@@ -59,9 +59,10 @@ class ComponentFamily(ABC):
     @abstractmethod
     def mode(self, params: DistributionParams, edge_width: float) -> th.Tensor:
         """
-        The most likely action of each component, per dimension, as the environment receives it (clipped to the box):
-        an edge of the box when the edge ball of width ``edge_width`` there holds more probability than the rest of the
-        box, else the density's interior mode (``edge_or_interior_mode``); the most likely bin for discrete families.
+        The most likely action of each component, per dimension, as the environment receives it (clipped to the box),
+        so that it is an action the component takes. Each family states its rule: a Gaussian's mean unless an edge
+        ball of width ``edge_width`` holds more probability than the rest of the box (``edge_or_interior_mode``), a
+        Kumaraswamy's density argmax (the heavier edge for a U shape), a discrete head's most likely bin.
 
         :param params: Parameters of G components for B states.
         :param edge_width: Width of the edge balls, in action units (the pseudo-densities' radius).
