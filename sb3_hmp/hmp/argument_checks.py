@@ -120,6 +120,10 @@ def _check_replay_buffer(replay_buffer_class: type | None, replay_buffer_kwargs:
             "is set by the algorithm (as in SB3)",
             "Pass it to HMP(optimize_memory_usage=...) instead.",
         )
+    for key in ("gamma", "squash_steps"):
+        # The critic discounts with HMP's own values; a buffer squashing with others would make the targets wrong.
+        if isinstance(replay_buffer_kwargs, dict) and key in replay_buffer_kwargs:
+            _fail(f"replay_buffer_kwargs['{key}']", "is set by the algorithm", f"Pass it to HMP({key}=...) instead.")
     internal = {"buffer_size", "observation_space", "action_space", "device", "n_envs", "optimize_memory_usage"}
     _check_keywords("replay_buffer_kwargs", replay_buffer_kwargs, replay_buffer_class or RetraceReplayBuffer, internal)
 
