@@ -48,7 +48,10 @@ TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arc
             r"replay_buffer_kwargs\['optimize_memory_usage'\] is set by the algorithm .* HMP\(optimize_memory_usage=",
         ),
         (dict(replay_buffer_kwargs=dict(gamma=0.9)), r"replay_buffer_kwargs\['gamma'\] is set by .*HMP\(gamma="),
-        (dict(replay_buffer_kwargs=dict(squash_steps=1)), r"kwargs\['squash_steps'\] is set .*HMP\(squash_steps="),
+        (
+            dict(replay_buffer_kwargs=dict(squash_steps=1)),
+            r"replay_buffer_kwargs\['squash_steps'\] is set by the algorithm. .*HMP\(squash_steps=",
+        ),
         (dict(policy_kwargs=dict(net_arch=[64, 0])), r"policy_kwargs\['net_arch'\] must be a list of positive layer widths"),
         (dict(policy_kwargs=dict(net_arch=dict(pi=[64], vf=[64]))), r"policy_kwargs\['net_arch'\] has keys \['vf'\]"),
         (dict(policy_kwargs=dict(net_arch=dict(qf="wide"))), r"policy_kwargs\['net_arch'\]\['qf'\] must be a list"),

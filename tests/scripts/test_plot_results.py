@@ -46,7 +46,9 @@ def test_results_table_lists_both_algorithms_and_the_aggregate(plots):
     iqm_rows = [line for line in text.splitlines() if line.startswith("| hmp_tiny |") or line.startswith("| sac |")]
     for row in iqm_rows:
         iqm, low, high = (float(cell) for cell in row.strip("| ").split(" | ")[1:])
-        assert 0.0 <= low <= iqm <= high <= 1.0
+        # Pendulum's returns lie in about [-3260, 0], so a score normalized by (-1600, 0) lies in [-1.04, 1]: an
+        # untrained 300-step agent can score below 0.
+        assert -1.04 <= low <= iqm <= high <= 1.0
 
 
 def test_an_empty_or_missing_folder_is_an_error(tmp_path, capsys):
