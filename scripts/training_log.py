@@ -4,6 +4,7 @@ logger names (``train/selector_activation/0_gaussian``, ``rollout/selected_2_cat
 selector, spread and trust-region statistics of a finished run can be kept beside its evaluations and plotted.
 
 Usage: python scripts/training_log.py logs/results-dmc/stdout/000_hmp_nkcd_...log -o training_log.csv [--keys K ...]
+    [--summary train/selector_activation rollout/selected --every 20000]
 """
 
 import argparse
@@ -45,11 +46,34 @@ def parse_tables(text: str) -> list[dict[str, float]]:
     return [table for table in tables if "time/total_timesteps" in table]
 
 
+def summary(tables: list[dict[str, float]], prefixes: list[str], every: int) -> str:
+    """
+    :return: A markdown table of the columns that start with one of ``prefixes``, at the first table at or after
+        every multiple of ``every`` env steps, each column at its latest value by then (SB3 prints rollout and
+        evaluation statistics in different tables); column names without the prefix's group.
+    """
+    columns = sorted({key for table in tables for key in table if any(key.startswith(p) for p in prefixes)})
+    picked, next_step, latest = [], every, {}
+    for table in tables:
+        latest.update(table)
+        if table["time/total_timesteps"] >= next_step:
+            picked.append(dict(latest))
+            next_step = (int(table["time/total_timesteps"]) // every + 1) * every
+    short = [column.split("/", 1)[1] for column in columns]
+    lines = ["| env steps | " + " | ".join(short) + " |", "|---:|" + "---:|" * len(columns)]
+    for table in picked:
+        cells = [f"{table[c]:.3g}" if c in table else "" for c in columns]
+        lines.append(f"| {int(table['time/total_timesteps'])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("log", type=Path, help="a run's stdout")
     parser.add_argument("-o", "--output", type=Path, required=True, help="CSV to write")
     parser.add_argument("--keys", nargs="*", default=None, help="columns to keep (default: all)")
+    parser.add_argument("--summary", nargs="*", default=None, help="print a markdown table of the keys with these prefixes")
+    parser.add_argument("--every", type=int, default=10_000, help="env steps between the summary's rows")
     args = parser.parse_args(argv)
     if not args.log.is_file():
         parser.error(f"{args.log}: no such file. Pass the stdout of a run, e.g. logs/results-dmc/stdout/000_....log.")
@@ -64,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         writer.writeheader()
         writer.writerows(tables)
     print(f"{len(tables)} tables, {len(columns)} columns -> {args.output}")
+    if args.summary:
+        print(summary(tables, args.summary, args.every))
     return 0
 
 

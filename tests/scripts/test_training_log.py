@@ -59,3 +59,19 @@ def test_a_log_without_tables_is_refused(tmp_path):
     with pytest.raises(SystemExit):
         training_log.main([str(log), "-o", str(tmp_path / "out.csv")])
     assert not (tmp_path / "out.csv").exists()
+
+
+def test_the_summary_takes_the_first_table_at_or_after_each_multiple():
+    tables = [
+        {"time/total_timesteps": 4000.0, "train/spread/0_gaussian/std": 1.0, "train/critic_loss": 5.0},
+        {"time/total_timesteps": 10000.0, "train/spread/0_gaussian/std": 0.8},
+        {"time/total_timesteps": 12000.0, "train/spread/1_kumaraswamy/a": 2.0},
+        {"time/total_timesteps": 14000.0, "train/spread/0_gaussian/std": 0.7},
+        {"time/total_timesteps": 21000.0, "train/spread/0_gaussian/std": 0.5},
+    ]
+    assert training_log.summary(tables, ["train/spread"], 10_000).splitlines() == [
+        "| env steps | spread/0_gaussian/std | spread/1_kumaraswamy/a |",
+        "|---:|---:|---:|",
+        "| 10000 | 0.8 |  |",
+        "| 21000 | 0.5 | 2 |",  # a's latest value, printed at 12000
+    ]
