@@ -28,7 +28,7 @@ PUBLISHED_AT_100K = {
     "sb3_hmp/dmc-reacher-hard-v0": {"MPO": 136},
 }
 BEGIN, END = "<!-- results-table -->", "<!-- /results-table -->"
-COPIED_FILES = ("evaluations.npz", "*/args.yml", "*/config.yml", "*/command.txt", "0.monitor.csv")
+COPIED_FILES = ("evaluations.npz", "*/args.yml", "*/config.yml", "*/command.txt", "0.monitor.csv", "training_log.csv")
 
 
 def collect(records: list[RunRecord], results: Path) -> list[Path]:
