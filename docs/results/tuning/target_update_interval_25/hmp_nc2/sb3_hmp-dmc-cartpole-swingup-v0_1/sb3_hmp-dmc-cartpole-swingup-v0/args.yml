@@ -25,7 +25,7 @@
         - 256
       target_update_interval: 25
   - - log_folder
-    - /work/main/logs/tune-target25
+    - /work/main/logs/tune-target25-100k
   - - log_interval
     - -1
   - - max_total_trials
@@ -39,7 +39,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 30000
+    - 100000
   - - n_trials
     - 500
   - - no_optim_plots
