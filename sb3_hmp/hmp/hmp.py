@@ -97,7 +97,11 @@ class HMP(OffPolicyAlgorithm):
     :param optimize_memory_usage: Must be False (SB3's argument; the buffer stores next observations apart, because
         a squashed transition's next state is two steps ahead).
     :param squash_steps: Env steps squashed into one stored transition: 2 (paper); 1 disables squashing.
-    :param target_update_interval: Gradient steps between hard copies of the target policy and critic: 100 (Acme).
+    :param target_update_interval: Gradient steps between hard copies of the target critic (and of the target policy,
+        unless ``target_policy_update_interval`` is given): 100 (Acme).
+    :param target_policy_update_interval: Gradient steps between hard copies of the target policy, which anchors the
+        M-step's trust regions, samples the E-step's actions and plays pi in Retrace: None (the critic's period).
+        A shorter period lets the policy move further per critic period (Acme's control-suite launcher uses 25).
     :param retrace_lambda: Trace coefficient lambda of Retrace: 0.95 (Acme JAX).
     :param epsilon: KL bound of the E-step (eq. 3): 0.1 (Acme).
     :param epsilon_selector: KL bound of the selector: 5e-3 (ours; the paper's value is not public).
@@ -146,6 +150,7 @@ class HMP(OffPolicyAlgorithm):
         optimize_memory_usage: bool = False,
         squash_steps: int = 2,
         target_update_interval: int = 100,
+        target_policy_update_interval: int | None = None,
         retrace_lambda: float = 0.95,
         epsilon: float = 0.1,
         epsilon_selector: float = 5e-3,
@@ -171,6 +176,8 @@ class HMP(OffPolicyAlgorithm):
             )
         for name in ("sequence_length", "n_action_samples", "squash_steps", "target_update_interval"):
             _check_positive(name, locals()[name], integer=True)
+        if target_policy_update_interval is not None:
+            _check_positive("target_policy_update_interval", target_policy_update_interval, integer=True)
         for name in (
             "epsilon",
             "epsilon_selector",
@@ -239,6 +246,7 @@ class HMP(OffPolicyAlgorithm):
         self.n_action_samples = n_action_samples
         self.squash_steps = squash_steps
         self.target_update_interval = target_update_interval
+        self.target_policy_update_interval = target_policy_update_interval
         self.retrace_lambda = float(retrace_lambda)
         self.epsilon = float(epsilon)
         self.epsilon_selector = float(epsilon_selector)
@@ -424,15 +432,22 @@ class HMP(OffPolicyAlgorithm):
                 statistics[key].append(value)
             self._n_updates += 1
             if self._n_updates % self.target_update_interval == 0:
-                self._copy_to_targets()
+                self._copy_to_target(self.critic, self.critic_target)
+            if self._n_updates % (self.target_policy_update_interval or self.target_update_interval) == 0:
+                self._copy_to_target(self.actor, self.actor_target)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self._record_statistics(statistics)
 
     def _copy_to_targets(self) -> None:
         """Hard copies of the actor and the critic, with the running statistics of any batch norm layers."""
-        for online, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
-            polyak_update(online.parameters(), target.parameters(), 1.0)
-            polyak_update(get_parameters_by_name(online, ["running_"]), get_parameters_by_name(target, ["running_"]), 1.0)
+        self._copy_to_target(self.actor, self.actor_target)
+        self._copy_to_target(self.critic, self.critic_target)
+
+    @staticmethod
+    def _copy_to_target(online: th.nn.Module, target: th.nn.Module) -> None:
+        """Hard copy of one network into its target, with the running statistics of any batch norm layers."""
+        polyak_update(online.parameters(), target.parameters(), 1.0)
+        polyak_update(get_parameters_by_name(online, ["running_"]), get_parameters_by_name(target, ["running_"]), 1.0)
 
     def _target_evaluations(
         self, observations: PyTorchObs, actions: th.Tensor, next_observations: PyTorchObs
