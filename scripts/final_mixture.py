@@ -24,7 +24,6 @@ import torch as th
 
 from sb3_hmp import HMP
 from sb3_hmp.common.components import GaussianFamily
-from sb3_hmp.common.mpo_losses import action_penalty_cost, nonparametric_policy_weights
 from sb3_hmp.hmp.policies import HMPPolicy
 
 N_ACTION_SAMPLES = 1000
@@ -42,9 +41,7 @@ def em_target_moments(model: HMP, observation: th.Tensor, n_samples: int = N_ACT
         actions, _ = model.actor.sample(mixture, n_samples)  # [N, 1, D]
         repeated = observation.expand(n_samples, *observation.shape[1:])
         q_values = HMPPolicy.mean_q(model.critic(repeated, actions[:, 0].clamp(-1.0, 1.0))).view(n_samples, 1)
-        weights = nonparametric_policy_weights(q_values, model.duals.temperature())
-        if model.action_penalty:
-            weights = weights + nonparametric_policy_weights(action_penalty_cost(actions), model.duals.penalty_temperature())
+        weights = model.e_step_weights(q_values, actions)
         joint = mixture.selector_log_probs.T.unsqueeze(1) + model.actor.component_log_probs(mixture, actions)  # [M, N, 1]
         responsibilities = joint.softmax(0)
         moments, names, offset = {}, model.actor.component_names(), 0

@@ -515,6 +515,21 @@ class HMP(OffPolicyAlgorithm):
             self.retrace_lambda,
         )
 
+    def e_step_weights(self, sampled_q: th.Tensor, sampled_actions: th.Tensor) -> th.Tensor:
+        """
+        The E-step's sample weights (eq. 5): the Q weights, plus the action penalty's weights when it is on.
+
+        :param sampled_q: Q(s, a_j) of the target policy's samples, shape [N, B].
+        :param sampled_actions: The samples a_j, raw (unclipped), shape [N, B, D].
+        :return: Weights that sum to 1 over the N samples at each state (2 with the penalty), shape [N, B].
+        """
+        weights = nonparametric_policy_weights(sampled_q, self.duals.temperature())
+        if self.action_penalty:
+            weights = weights + nonparametric_policy_weights(
+                action_penalty_cost(sampled_actions), self.duals.penalty_temperature()
+            )
+        return weights
+
     def _gradient_step(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
         batch, length = sequences.mask.shape
         mask = sequences.mask.reshape(batch * length)
@@ -547,15 +562,11 @@ class HMP(OffPolicyAlgorithm):
 
         # E-step (eqs. 2-5): sample weights and the temperature dual.
         check_duals(self.duals, self.multiplier_names, self._n_updates)
-        temperature = self.duals.temperature()
-        weights = nonparametric_policy_weights(sampled_q, temperature)
-        temperature_loss = temperature_dual_loss(sampled_q, temperature, self.epsilon, mask)
+        weights = self.e_step_weights(sampled_q, sampled_actions)
+        temperature_loss = temperature_dual_loss(sampled_q, self.duals.temperature(), self.epsilon, mask)
         if self.action_penalty:
-            penalty_cost = action_penalty_cost(sampled_actions)
-            penalty_temperature = self.duals.penalty_temperature()
-            weights = weights + nonparametric_policy_weights(penalty_cost, penalty_temperature)
             temperature_loss = temperature_loss + temperature_dual_loss(
-                penalty_cost, penalty_temperature, self.epsilon_penalty, mask
+                action_penalty_cost(sampled_actions), self.duals.penalty_temperature(), self.epsilon_penalty, mask
             )
 
         # M-step (eq. 8): weighted maximum likelihood with one decoupled KL trust region per parameter group.
@@ -600,7 +611,7 @@ class HMP(OffPolicyAlgorithm):
         return {
             "critic_loss": critic_loss.detach(),
             "policy_loss": log_likelihood_losses.detach().sum(),
-            "temperature": temperature.detach().squeeze(),
+            "temperature": self.duals.temperature().detach().squeeze(),
             "q_mean": masked_q.mean(),
             "q_min": masked_q.min(),
             "q_max": masked_q.max(),

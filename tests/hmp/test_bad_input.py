@@ -35,6 +35,7 @@ TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arc
         (dict(n_action_samples=0), "n_action_samples must be a positive integer"),
         (dict(initial_temperature=float("nan")), "initial_temperature must be a positive number"),
         (dict(target_update_interval=0), "target_update_interval must be a positive integer"),
+        (dict(target_policy_update_interval=2.5), "target_policy_update_interval must be a positive integer"),
         (dict(action_penalty="yes"), "action_penalty must be True or False"),
         (dict(device="tpu"), "device is not a torch device: 'tpu'"),
         (dict(replay_buffer_kwargs=dict(bogus=1)), r"replay_buffer_kwargs has unknown keys \['bogus'\]. Accepted keys"),
