@@ -41,7 +41,8 @@ def sample_hmp_params(
 ) -> dict[str, Any]:
     """
     Sample HMP hyperparameters: the learning rate, batch size, Retrace window and lambda, E-step samples and KL bound,
-    target period, update cadence, discount, squashing, critic size and (unless a variant fixes them) the component preset.
+    the critic's and the policy's target periods, update cadence, discount, squashing, critic size and (unless a
+    variant fixes them) the component preset.
 
     :param trial: The Optuna trial.
     :param n_actions: Action dimension (unused: HMP needs no action noise).
@@ -57,6 +58,7 @@ def sample_hmp_params(
         "sequence_length": trial.suggest_categorical("sequence_length", [5, 10, 20]),
         "n_action_samples": trial.suggest_categorical("n_action_samples", [10, 20, 40]),
         "target_update_interval": trial.suggest_categorical("target_update_interval", [25, 50, 100, 200]),
+        "target_policy_update_interval": trial.suggest_categorical("target_policy_update_interval", [10, 25, 50, 100]),
         # Environment steps per gradient step: 8 is Acme's MPO cadence (zoo_configs/hmp.yml), 1 is SAC's.
         "train_freq": trial.suggest_categorical("train_freq", [1, 2, 4, 8]),
         "retrace_lambda": trial.suggest_categorical("retrace_lambda", [0.8, 0.9, 0.95, 1.0]),

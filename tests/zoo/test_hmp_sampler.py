@@ -8,6 +8,7 @@ PARAMS = {
     "sequence_length": 10,
     "n_action_samples": 20,
     "target_update_interval": 50,
+    "target_policy_update_interval": 25,
     "train_freq": 4,
     "retrace_lambda": 0.9,
     "epsilon": 0.05,
@@ -20,6 +21,7 @@ PARAMS = {
 def test_sampled_params_become_hmp_keyword_arguments():
     hyperparams = sample_hmp_params(optuna.trial.FixedTrial({**PARAMS, "components": "NC2"}), 1, 1, {})
     assert hyperparams["batch_size"] == 32 and hyperparams["train_freq"] == 4
+    assert hyperparams["target_update_interval"] == 50 and hyperparams["target_policy_update_interval"] == 25
     assert abs(hyperparams["gamma"] - 0.99) < 1e-12
     assert hyperparams["policy_kwargs"] == {"critic_net_arch": [64, 64], "components": "NC2"}
     assert "one_minus_gamma" not in hyperparams and "batch_size_pow" not in hyperparams
