@@ -517,7 +517,7 @@ class HMP(OffPolicyAlgorithm):
 
     def e_step_weights(self, sampled_q: th.Tensor, sampled_actions: th.Tensor) -> th.Tensor:
         """
-        The E-step's sample weights (eq. 5): the Q weights, plus the action penalty's weights when it is on.
+        The E-step's sample weights (eq. 4): the Q weights, plus the action penalty's weights when it is on.
 
         :param sampled_q: Q(s, a_j) of the target policy's samples, shape [N, B].
         :param sampled_actions: The samples a_j, raw (unclipped), shape [N, B, D].

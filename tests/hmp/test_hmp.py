@@ -191,18 +191,18 @@ def test_predict_shapes_and_bounds():
     assert single.shape == (1,)
 
 
+def _flat_parameters(network: th.nn.Module) -> th.Tensor:
+    return th.nn.utils.parameters_to_vector(network.parameters()).detach().clone()
+
+
 def test_target_policy_and_critic_are_copied_each_on_its_own_period():
     model = tiny_hmp(gradient_steps=0, target_update_interval=7, target_policy_update_interval=3)
     model.learn(120)  # fills the buffer; gradient_steps=0 takes no step
     assert model._n_updates == 0
-
-    def flat(network):
-        return th.nn.utils.parameters_to_vector(network.parameters()).detach().clone()
-
     for update in range(1, 15):
         model.train(gradient_steps=1, batch_size=4)
-        assert th.equal(flat(model.actor), flat(model.actor_target)) == (update % 3 == 0), update
-        assert th.equal(flat(model.critic), flat(model.critic_target)) == (update % 7 == 0), update
+        assert th.equal(_flat_parameters(model.actor), _flat_parameters(model.actor_target)) == (update % 3 == 0), update
+        assert th.equal(_flat_parameters(model.critic), _flat_parameters(model.critic_target)) == (update % 7 == 0), update
 
 
 def test_target_policy_period_defaults_to_the_critic_period():
@@ -210,11 +210,4 @@ def test_target_policy_period_defaults_to_the_critic_period():
     model.learn(120)
     for update in range(1, 9):
         model.train(gradient_steps=1, batch_size=4)
-        copied = update % 4 == 0
-        assert (
-            th.equal(
-                th.nn.utils.parameters_to_vector(model.actor.parameters()),
-                th.nn.utils.parameters_to_vector(model.actor_target.parameters()),
-            )
-            == copied
-        ), update
+        assert th.equal(_flat_parameters(model.actor), _flat_parameters(model.actor_target)) == (update % 4 == 0), update
