@@ -41,7 +41,7 @@ def em_target_moments(model: HMP, observation: th.Tensor, n_samples: int = N_ACT
         actions, _ = model.actor.sample(mixture, n_samples)  # [N, 1, D]
         repeated = observation.expand(n_samples, *observation.shape[1:])
         q_values = HMPPolicy.mean_q(model.critic(repeated, actions[:, 0].clamp(-1.0, 1.0))).view(n_samples, 1)
-        weights = model.e_step_weights(q_values, actions)
+        weights, _ = model.e_step(q_values, actions, mask=th.ones(1))
         joint = mixture.selector_log_probs.T.unsqueeze(1) + model.actor.component_log_probs(mixture, actions)  # [M, N, 1]
         responsibilities = joint.softmax(0)
         moments, names, offset = {}, model.actor.component_names(), 0

@@ -515,20 +515,28 @@ class HMP(OffPolicyAlgorithm):
             self.retrace_lambda,
         )
 
-    def e_step_weights(self, sampled_q: th.Tensor, sampled_actions: th.Tensor) -> th.Tensor:
+    def e_step(self, sampled_q: th.Tensor, sampled_actions: th.Tensor, mask: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
-        The E-step's sample weights (eq. 4): the Q weights, plus the action penalty's weights when it is on.
+        The E-step (eqs. 2-5): the sample weights of eq. (4), plus the action penalty's weights when it is on, and the
+        temperature duals' loss.
 
         :param sampled_q: Q(s, a_j) of the target policy's samples, shape [N, B].
         :param sampled_actions: The samples a_j, raw (unclipped), shape [N, B, D].
-        :return: Weights that sum to 1 over the N samples at each state (2 with the penalty), shape [N, B].
+        :param mask: States that take part in the dual loss, shape [B].
+        :return: Weights that sum to 1 over the N samples at each state (2 with the penalty), shape [N, B], and the
+            dual loss g(eta) (plus the penalty temperature's), a scalar.
         """
-        weights = nonparametric_policy_weights(sampled_q, self.duals.temperature())
+        temperature = self.duals.temperature()
+        weights = nonparametric_policy_weights(sampled_q, temperature)
+        temperature_loss = temperature_dual_loss(sampled_q, temperature, self.epsilon, mask)
         if self.action_penalty:
-            weights = weights + nonparametric_policy_weights(
-                action_penalty_cost(sampled_actions), self.duals.penalty_temperature()
+            penalty_cost = action_penalty_cost(sampled_actions)
+            penalty_temperature = self.duals.penalty_temperature()
+            weights = weights + nonparametric_policy_weights(penalty_cost, penalty_temperature)
+            temperature_loss = temperature_loss + temperature_dual_loss(
+                penalty_cost, penalty_temperature, self.epsilon_penalty, mask
             )
-        return weights
+        return weights, temperature_loss
 
     def _gradient_step(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
         batch, length = sequences.mask.shape
@@ -562,12 +570,7 @@ class HMP(OffPolicyAlgorithm):
 
         # E-step (eqs. 2-5): sample weights and the temperature dual.
         check_duals(self.duals, self.multiplier_names, self._n_updates)
-        weights = self.e_step_weights(sampled_q, sampled_actions)
-        temperature_loss = temperature_dual_loss(sampled_q, self.duals.temperature(), self.epsilon, mask)
-        if self.action_penalty:
-            temperature_loss = temperature_loss + temperature_dual_loss(
-                action_penalty_cost(sampled_actions), self.duals.penalty_temperature(), self.epsilon_penalty, mask
-            )
+        weights, temperature_loss = self.e_step(sampled_q, sampled_actions, mask)
 
         # M-step (eq. 8): weighted maximum likelihood with one decoupled KL trust region per parameter group.
         online_next = self.actor(next_observations)
