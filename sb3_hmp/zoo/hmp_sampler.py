@@ -59,8 +59,10 @@ def sample_hmp_params(
         "n_action_samples": trial.suggest_categorical("n_action_samples", [10, 20, 40]),
         "target_update_interval": trial.suggest_categorical("target_update_interval", [25, 50, 100, 200]),
         "target_policy_update_interval": trial.suggest_categorical("target_policy_update_interval", [10, 25, 50, 100]),
-        # Environment steps per gradient step: 8 is Acme's MPO cadence (zoo_configs/hmp.yml), 1 is SAC's.
+        # Env steps per update and gradient steps per update: Acme's MPO learner takes a step per 8 env steps, SAC one
+        # per env step, zoo_configs/hmp.yml two per env step (measured: docs/results.md).
         "train_freq": trial.suggest_categorical("train_freq", [1, 2, 4, 8]),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
         "retrace_lambda": trial.suggest_categorical("retrace_lambda", [0.8, 0.9, 0.95, 1.0]),
         "epsilon": trial.suggest_float("epsilon", 0.01, 0.3, log=True),
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.03, log=True),

@@ -10,6 +10,7 @@ PARAMS = {
     "target_update_interval": 50,
     "target_policy_update_interval": 25,
     "train_freq": 4,
+    "gradient_steps": 2,
     "retrace_lambda": 0.9,
     "epsilon": 0.05,
     "one_minus_gamma": 0.01,
@@ -20,7 +21,7 @@ PARAMS = {
 
 def test_sampled_params_become_hmp_keyword_arguments():
     hyperparams = sample_hmp_params(optuna.trial.FixedTrial({**PARAMS, "components": "NC2"}), 1, 1, {})
-    assert hyperparams["batch_size"] == 32 and hyperparams["train_freq"] == 4
+    assert hyperparams["batch_size"] == 32 and hyperparams["train_freq"] == 4 and hyperparams["gradient_steps"] == 2
     assert hyperparams["target_update_interval"] == 50 and hyperparams["target_policy_update_interval"] == 25
     assert abs(hyperparams["gamma"] - 0.99) < 1e-12
     assert hyperparams["policy_kwargs"] == {"critic_net_arch": [64, 64], "components": "NC2"}
