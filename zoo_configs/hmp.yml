@@ -10,11 +10,12 @@ sb3_hmp/dmc-cartpole-swingup-v0: &dmc
   policy: 'MlpPolicy'
   learning_rate: !!float 2e-4
   learning_starts: 1000
-  # One gradient step per env step (SAC's cadence). Measured on cartpole-swingup (seed 0, this 2-core box): a step every
-  # 8 env steps left NC2/NKCD/MPO at 196/145/147 after 100k steps, against 665 (NC2) by 30k with a step every env
-  # step; docs/results.md has the 100k comparison. About 40-55 min per 100k steps on one core.
+  # Two gradient steps per env step, measured on cartpole-swingup (this 2-core box, docs/results.md "Cadence"): NC2 at
+  # 30k env steps 675/685/307 (seeds 0-2) against 244/157/480 with one step per env step, and 368/383 with two steps of
+  # half the batch; a step every 8 env steps left NC2/NKCD/MPO at 196/145/147 after 100k. About 1.7x the compute of
+  # one step per env step.
   train_freq: 1
-  gradient_steps: 1
+  gradient_steps: 2
   batch_size: 32
   sequence_length: 10
   n_action_samples: 20
@@ -65,6 +66,8 @@ Pendulum-v1:
   n_timesteps: 20000
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
+  # The 6000-step solve above is measured with one gradient step per env step.
+  gradient_steps: 1
   learning_starts: 1000
   target_update_interval: 25
   policy_kwargs: "dict(components='NC2', critic_net_arch=[64, 64])"

@@ -88,7 +88,9 @@ class HMP(OffPolicyAlgorithm):
     :param tau: Unused (targets are hard copies); kept for the SB3 signature.
     :param gamma: Discount factor: 0.99 (Acme).
     :param train_freq: Update the model every ``train_freq`` steps: 1.
-    :param gradient_steps: Gradient steps per rollout: 1 (-1: as many as env steps collected).
+    :param gradient_steps: Gradient steps per rollout: 2, so two per env step (-1: as many as env steps collected).
+        Measured on cartpole-swingup: NC2's mean return at 30k env steps over seeds 0-2 is 556, against 294 with one
+        step; two steps of half the batch reached 368-383 (docs/results.md, "Cadence").
     :param action_noise: Not supported (the mixture is stochastic, and noise would invalidate the behaviour density).
     :param replay_buffer_class: Replay buffer class: None picks ``RetraceReplayBuffer``, or
         ``DictRetraceReplayBuffer`` for Dict observations (a subclass of either may be given). ``HerReplayBuffer`` is
@@ -143,7 +145,7 @@ class HMP(OffPolicyAlgorithm):
         tau: float = 1.0,
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
-        gradient_steps: int = 1,
+        gradient_steps: int = 2,
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,

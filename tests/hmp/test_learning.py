@@ -14,7 +14,7 @@ from sb3_hmp.common.components import GaussianFamily
 from sb3_hmp.common.components.discrete import DiscreteFamily
 
 # The Pendulum-v1 entry of zoo_configs/hmp.yml, with a small critic so the run fits in CI.
-PENDULUM = dict(learning_rate=1e-3, target_update_interval=25, learning_starts=1000, seed=0)
+PENDULUM = dict(learning_rate=1e-3, gradient_steps=1, target_update_interval=25, learning_starts=1000, seed=0)
 THRESHOLD = -250.0
 
 

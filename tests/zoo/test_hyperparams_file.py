@@ -91,15 +91,15 @@ def test_strings_are_evaluated_in_rl_zoos_namespaces():
 
 
 def test_hmp_entries_use_the_measured_cadence_and_batch():
-    # docs/zoo.md and docs/results.md: a gradient step per env step learned far faster per env step than one per 8
-    # (NC2 on cartpole-swingup: 665 by 30k against 196 at 100k), at the class's batch of 32 windows of 10.
+    # docs/results.md ("Cadence"): two gradient steps per env step of 32 windows of 10 learned far faster per env step
+    # than one, and than two of half the batch. Pendulum-v1 keeps the one step its solve time was measured with.
     import inspect
 
     from sb3_hmp import HMP
 
     defaults = {name: p.default for name, p in inspect.signature(HMP.__init__).parameters.items()}
-    assert defaults["train_freq"] == 1 and defaults["gradient_steps"] == 1 and defaults["batch_size"] == 32
+    assert defaults["train_freq"] == 1 and defaults["gradient_steps"] == 2 and defaults["batch_size"] == 32
     for env_id, entry in load_hyperparams_file("zoo_configs/hmp.yml").items():
         assert entry.get("train_freq", 1) == 1, env_id
-        assert entry.get("gradient_steps", 1) == 1, env_id
+        assert entry.get("gradient_steps", 2) == (1 if env_id == "Pendulum-v1" else 2), env_id
         assert entry.get("batch_size", 32) == 32, env_id
