@@ -85,7 +85,7 @@ def test_nc2_learns_cartpole_swingup_in_30k_steps():
     import sb3_hmp.envs  # noqa: F401
 
     env_id = "sb3_hmp/dmc-cartpole-swingup-v0"
-    # zoo_configs/hmp.yml's entry is the class defaults; about 15 minutes on one core.
+    # zoo_configs/hmp.yml's entry is the class defaults (two gradient steps per env step); about 25 minutes on one core.
     model = HMP("MlpPolicy", env_id, policy_kwargs=dict(components="NC2"), seed=0).learn(30_000)
     deterministic, stochastic = evaluate_both_ways(model, env_id, n_episodes=5)
     assert deterministic >= 500.0
