@@ -53,10 +53,18 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def group_runs(records: list[RunRecord]) -> dict[str, dict[str, list[RunRecord]]]:
-    """:return: Runs by task, then by algorithm."""
+    """
+    :return: Runs by task, then by algorithm; an algorithm that ran at more than one cadence on a task gets one group
+        per cadence, ``<algo> x<gradient steps per env step>``, so that runs of different settings are not averaged.
+    """
+    cadences: dict[tuple[str, str], set[float]] = defaultdict(set)
+    for record in records:
+        cadences[record.env_id, record.algo].add(record.updates_per_env_step)
     grouped: dict[str, dict[str, list[RunRecord]]] = defaultdict(lambda: defaultdict(list))
     for record in records:
-        grouped[record.env_id][record.algo].append(record)
+        several = len(cadences[record.env_id, record.algo]) > 1
+        label = f"{record.algo} x{record.updates_per_env_step:g}" if several else record.algo
+        grouped[record.env_id][label].append(record)
     return grouped
 
 
@@ -193,8 +201,8 @@ def component_plot_runs(grouped: dict[str, dict[str, list[RunRecord]]], limit: i
     best = [
         max(runs, key=lambda run: run.mean_returns[-1])
         for task in sorted(grouped)
-        for algo, runs in sorted(grouped[task].items())
-        if is_hmp(algo)
+        for runs in (grouped[task][label] for label in sorted(grouped[task]))
+        if is_hmp(runs[0].algo)
     ]
     return [run for run in best if run.model_path.is_file()][:limit]
 

@@ -31,14 +31,38 @@ BEGIN, END = "<!-- results-table -->", "<!-- /results-table -->"
 COPIED_FILES = ("evaluations.npz", "*/args.yml", "*/config.yml", "*/command.txt", "0.monitor.csv", "training_log.csv")
 
 
+def run_identity(run_folder: Path) -> str:
+    """:return: What tells two runs apart though rl-zoo named their folders alike: the monitor's start-time header."""
+    monitor = run_folder / "0.monitor.csv"
+    if monitor.is_file():
+        with monitor.open() as file:
+            return file.readline()
+    return (run_folder / "evaluations.npz").read_bytes().hex()
+
+
+def target_folder(results: Path, record: RunRecord) -> Path:
+    """
+    :return: ``results/<algo>/<run folder>/`` if free or holding this same run (a later copy of a run updates it);
+        otherwise the next free ``<env>_<n>``, since every log folder numbers its runs from 1.
+    """
+    target = results / record.algo / record.path.name
+    prefix, _ = record.path.name.rsplit("_", 1)
+    number = 1
+    while target.exists() and run_identity(target) != run_identity(record.path):
+        number += 1
+        target = results / record.algo / f"{prefix}_{number}"
+    return target
+
+
 def collect(records: list[RunRecord], results: Path) -> list[Path]:
     """
-    Copy each run's small files to ``results/<algo>/<run folder>/``. A run without its final model (still training,
-    or stopped) is copied as it stands, its evaluations so far, and tabled as unfinished.
+    Copy each run's small files to ``results/<algo>/<run folder>/`` (renumbered when another run holds that name). A
+    run without its final model (still training, or stopped) is copied as it stands, its evaluations so far, and
+    tabled as unfinished.
     """
     copied = []
     for record in records:
-        target = results / record.algo / record.path.name
+        target = target_folder(results, record)
         for pattern in COPIED_FILES:
             for source in record.path.glob(pattern):
                 destination = target / source.relative_to(record.path)
@@ -53,15 +77,17 @@ def collect(records: list[RunRecord], results: Path) -> list[Path]:
 def table(records: list[RunRecord]) -> str:
     """:return: One markdown row per run, grouped by task, with the anchors of its task."""
     lines = [
-        "| task | learner | seed | steps | final return | best return | wall-clock (min) | SAC anchor | MPO anchor |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| task | learner | gradient steps per env step | seed | steps | final return | best return | wall-clock (min) "
+        "| SAC anchor | MPO anchor |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for record in sorted(records, key=lambda r: (r.env_id, r.algo, r.seed)):
+    for record in sorted(records, key=lambda r: (r.env_id, r.algo, r.updates_per_env_step, r.seed)):
         anchors = PUBLISHED_AT_100K.get(record.env_id, {})
         task = record.env_id.removeprefix("sb3_hmp/dmc-").removesuffix("-v0")
         minutes = f"{record.wall_time_s / 60:.0f}" if np.isfinite(record.wall_time_s) else "unfinished"
         lines.append(
-            f"| {task} | {record.algo} | {record.seed} | {int(record.timesteps[-1])} | {record.mean_returns[-1]:.0f} "
+            f"| {task} | {record.algo} | {record.updates_per_env_step:g} | {record.seed} | {int(record.timesteps[-1])} "
+            f"| {record.mean_returns[-1]:.0f} "
             f"| {record.mean_returns.max():.0f} | {minutes} | {anchors.get('SAC', '')} | {anchors.get('MPO', '')} |"
         )
     return "\n".join(lines) + "\n"

@@ -1,7 +1,9 @@
 """Reading finished rl-zoo runs (``evaluations.npz``, ``args.yml``, the final model) into records and one summary table."""
 
+import inspect
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,7 @@ class RunRecord:
     :param timesteps: Env steps of each evaluation.
     :param mean_returns: Mean evaluation return at each of them.
     :param wall_time_s: Training time (final model's time stamp minus that of ``args.yml``), or NaN while running.
+    :param hyperparams: The hyperparameters the run used (rl-zoo's ``config.yml``: the file's entry and ``-params``).
     """
 
     algo: str
@@ -30,6 +33,22 @@ class RunRecord:
     timesteps: np.ndarray
     mean_returns: np.ndarray
     wall_time_s: float
+    hyperparams: dict = field(default_factory=dict)
+
+    @property
+    def updates_per_env_step(self) -> float:
+        """
+        :return: Gradient steps per env step (``gradient_steps / train_freq``), the cadence that sets how much a run
+            learns per env step; an argument the run's configuration leaves out takes the algorithm's default.
+        """
+        defaults = _constructor_defaults(self.algo)
+        gradient_steps = self.hyperparams.get("gradient_steps", defaults.get("gradient_steps", 1))
+        train_freq = self.hyperparams.get("train_freq", defaults.get("train_freq", 1))
+        if isinstance(train_freq, (list, tuple)):  # (frequency, unit); an episode unit has no fixed step count
+            train_freq = train_freq[0] if str(train_freq[1]) == "step" else float("nan")
+        if int(gradient_steps) < 0:  # SB3's -1: as many gradient steps as env steps collected
+            return 1.0
+        return float(gradient_steps) / float(train_freq)
 
     @property
     def model_path(self) -> Path:
@@ -37,14 +56,30 @@ class RunRecord:
         return self.path / f"{self.env_id.replace('/', '-')}.zip"
 
 
-def _read_args(run_folder: Path) -> dict:
-    args_files = sorted(run_folder.glob("*/args.yml"))
-    if not args_files:
+@cache
+def _constructor_defaults(algo: str) -> dict:
+    # Imported on first use: the registration imports rl-zoo3 and every algorithm, which reading evaluations needs not.
+    import rl_zoo3
+
+    from sb3_hmp.zoo.registration import register_zoo_algorithms
+    from sb3_hmp.zoo.variants import variant_of
+
+    register_zoo_algorithms()  # HMP's variants (hmp_<name>) all run the HMP class
+    algorithm = rl_zoo3.ALGOS["hmp"] if variant_of(algo) is not None else rl_zoo3.ALGOS.get(algo)
+    if algorithm is None:
         return {}
-    with args_files[0].open() as file:
+    parameters = inspect.signature(algorithm.__init__).parameters.values()
+    return {parameter.name: parameter.default for parameter in parameters if parameter.default is not inspect.Parameter.empty}
+
+
+def _read_zoo_file(run_folder: Path, name: str) -> dict:
+    files = sorted(run_folder.glob(f"*/{name}"))
+    if not files:
+        return {}
+    with files[0].open() as file:
         # rl-zoo writes an OrderedDict (a Python tag), and reads it back the same way in enjoy.
         loaded = yaml.load(file, Loader=yaml.UnsafeLoader)
-    return dict(loaded)
+    return dict(loaded or {})
 
 
 WALL_TIME_FILE = "wall_time.json"
@@ -73,11 +108,13 @@ def read_run(run_folder: Path) -> RunRecord | None:
         timesteps, results = data["timesteps"], data["results"]
     if len(timesteps) == 0:
         return None
-    args = _read_args(run_folder)
+    args = _read_zoo_file(run_folder, "args.yml")
     env_id = str(args.get("env", run_folder.name.rsplit("_", 1)[0]))
     seed = int(args.get("seed", -1))
     mean_returns = results.mean(axis=1)
-    return RunRecord(run_folder.parent.name, env_id, seed, run_folder, timesteps, mean_returns, _wall_time(run_folder, env_id))
+    wall_time_s = _wall_time(run_folder, env_id)
+    hyperparams = _read_zoo_file(run_folder, "config.yml")
+    return RunRecord(run_folder.parent.name, env_id, seed, run_folder, timesteps, mean_returns, wall_time_s, hyperparams)
 
 
 def find_runs(log_folders: list[Path]) -> list[RunRecord]:

@@ -59,3 +59,27 @@ def test_an_empty_or_missing_folder_is_an_error(tmp_path, capsys):
     with pytest.raises(SystemExit):
         plot_results.main(["-f", str(tmp_path / "missing")])
     assert "no such folder" in capsys.readouterr().err
+
+
+def test_runs_of_one_algorithm_at_two_cadences_are_drawn_apart():
+    from pathlib import Path
+
+    from sb3_hmp.zoo.results import RunRecord
+
+    plot_results = load_script("plot_results")
+
+    def record(algo, env_id, seed, gradient_steps):
+        steps, returns = np.array([10]), np.array([float(seed)])
+        hyperparams = {"gradient_steps": gradient_steps, "train_freq": 1}
+        return RunRecord(algo, env_id, seed, Path(f"{algo}_{seed}"), steps, returns, 1.0, hyperparams)
+
+    records = [
+        record("hmp_nkcd", "task-a", 0, 1),
+        record("hmp_nkcd", "task-a", 1, 2),
+        record("hmp_nkcd", "task-a", 2, 2),
+        record("hmp_nkcd", "task-b", 0, 2),  # one cadence on this task: the plain name
+        record("sac", "task-a", 0, 1),
+    ]
+    grouped = plot_results.group_runs(records)
+    seeds = {task: {label: [run.seed for run in runs] for label, runs in groups.items()} for task, groups in grouped.items()}
+    assert seeds == {"task-a": {"hmp_nkcd x1": [0], "hmp_nkcd x2": [1, 2], "sac": [0]}, "task-b": {"hmp_nkcd": [0]}}

@@ -1,7 +1,9 @@
 import numpy as np
 import pandas as pd
+import pytest
+import yaml
 
-from sb3_hmp.zoo.results import find_runs, markdown_table, summary_table
+from sb3_hmp.zoo.results import find_runs, markdown_table, read_run, summary_table
 from tests.zoo_runs import STEPS, TASK, zoo_logs  # noqa: F401
 
 
@@ -26,3 +28,31 @@ def test_runs_without_evaluations_are_skipped(tmp_path):
 def test_markdown_table_formats_floats():
     text = markdown_table(pd.DataFrame({"algo": ["a", "b"], "score": [1.234, 5.0]}))
     assert text.splitlines() == ["| algo | score |", "|---|---|", "| a | 1.2 |", "| b | 5.0 |"]
+
+
+def _run_with_config(folder, algo: str, config: dict):
+    run = folder / algo / "Pendulum-v1_1"
+    (run / "Pendulum-v1").mkdir(parents=True)
+    np.savez(run / "evaluations.npz", timesteps=np.array([100]), results=np.array([[-1000.0]]))
+    (run / "Pendulum-v1" / "args.yml").write_text(yaml.dump({"env": "Pendulum-v1", "seed": 0}))
+    (run / "Pendulum-v1" / "config.yml").write_text(yaml.dump(config))
+    return read_run(run)
+
+
+@pytest.mark.parametrize(
+    "algo, config, expected",
+    [
+        ("hmp_mpo", {"gradient_steps": 4, "train_freq": 2}, 2.0),
+        ("sac", {"gradient_steps": 8, "train_freq": [8, "step"]}, 1.0),
+        ("sac", {"gradient_steps": -1, "train_freq": 4}, 1.0),  # SB3: as many gradient steps as env steps
+        # Left out of the configuration: the class defaults, HMP's two gradient steps and SB3's one per env step.
+        ("hmp_mpo", {"batch_size": 32}, 2.0),
+        ("sac", {"batch_size": 256}, 1.0),
+    ],
+)
+def test_the_cadence_is_read_from_the_runs_configuration(tmp_path, algo, config, expected):
+    assert _run_with_config(tmp_path, algo, config).updates_per_env_step == expected
+
+
+def test_a_cadence_counted_in_episodes_has_no_fixed_rate(tmp_path):
+    assert np.isnan(_run_with_config(tmp_path, "sac", {"train_freq": [1, "episode"]}).updates_per_env_step)
