@@ -201,8 +201,8 @@ def component_plot_runs(grouped: dict[str, dict[str, list[RunRecord]]], limit: i
     best = [
         max(runs, key=lambda run: run.mean_returns[-1])
         for task in sorted(grouped)
-        for runs in (grouped[task][label] for label in sorted(grouped[task]))
-        if is_hmp(runs[0].algo)
+        for _, runs in sorted(grouped[task].items())
+        if is_hmp(runs[0].algo)  # the key may carry a cadence suffix
     ]
     return [run for run in best if run.model_path.is_file()][:limit]
 

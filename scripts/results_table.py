@@ -87,8 +87,8 @@ def table(records: list[RunRecord]) -> str:
         minutes = f"{record.wall_time_s / 60:.0f}" if np.isfinite(record.wall_time_s) else "unfinished"
         lines.append(
             f"| {task} | {record.algo} | {record.updates_per_env_step:g} | {record.seed} | {int(record.timesteps[-1])} "
-            f"| {record.mean_returns[-1]:.0f} "
-            f"| {record.mean_returns.max():.0f} | {minutes} | {anchors.get('SAC', '')} | {anchors.get('MPO', '')} |"
+            f"| {record.mean_returns[-1]:.0f} | {record.mean_returns.max():.0f} | {minutes} "
+            f"| {anchors.get('SAC', '')} | {anchors.get('MPO', '')} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -1,9 +1,12 @@
 """scripts/plot_results.py on the logs of the shared tiny runs (HMP and SAC on Pendulum, 2 seeds each)."""
 
+from pathlib import Path
+
 import matplotlib.image
 import numpy as np
 import pytest
 
+from sb3_hmp.zoo.results import RunRecord
 from tests.zoo_runs import TASK, load_script, run_python, variants_file, zoo_logs  # noqa: F401
 
 
@@ -62,10 +65,6 @@ def test_an_empty_or_missing_folder_is_an_error(tmp_path, capsys):
 
 
 def test_runs_of_one_algorithm_at_two_cadences_are_drawn_apart():
-    from pathlib import Path
-
-    from sb3_hmp.zoo.results import RunRecord
-
     plot_results = load_script("plot_results")
 
     def record(algo, env_id, seed, gradient_steps):
