@@ -169,15 +169,16 @@ class RetraceReplayBuffer(ReplayBuffer):
 
     def drop_unfinished_transitions(self) -> None:
         """
-        Forget transitions still being squashed and end each env's last transition as a truncation, for when the envs
-        are reset outside an episode end (a new ``learn``, a resume): no sequence may run from the old episode into
-        the new one.
+        Forget transitions still being squashed and end each env's last transition as a truncation (a termination
+        stays one), for when the envs are reset outside an episode end (a new ``learn``, a resume): no sequence may
+        run from the old episode into the new one.
         """
         self._squashing = [None] * self.n_envs
         newest_row = (self.pos - 1) % self.buffer_size
         for env, queue in enumerate(self._finished):
             if queue:
-                queue[-1].update(done=True, timeout=True)
+                if not queue[-1]["done"]:  # a queued termination stays one: it must not bootstrap
+                    queue[-1].update(done=True, timeout=True)
             elif self.n_stored() > 0 and not self.dones[newest_row, env]:
                 self.dones[newest_row, env] = 1.0
                 self.timeouts[newest_row, env] = 1.0

@@ -160,6 +160,39 @@ def test_a_reset_outside_an_episode_end_cuts_the_sequences():
         assert not ((ids < 10).any() and (ids >= 10).any())
 
 
+def _step_both(buffer, t, dones):
+    observations = [[t, 0], [t, 1]]
+    next_observations = [[t + 1, 0], [t + 1, 1]]
+    step(buffer, observations, next_observations, [0.0, 0.0], [1.0, 1.0], dones, [False, False], [0.0, 0.0])
+
+
+@pytest.mark.parametrize("queued_transition_terminates", [True, False])
+def test_a_reset_keeps_a_queued_termination_and_truncates_a_queued_pair(queued_transition_terminates):
+    # Env 1's transition is finished but waits in its queue for env 0, whose pair is half-squashed when the envs
+    # are reset: a terminal stays terminal (no bootstrap from it), an unfinished episode ends as a truncation.
+    buffer = make_buffer(n_envs=2)
+    if queued_transition_terminates:
+        _step_both(buffer, 0, [False, False])
+        _step_both(buffer, 1, [False, False])  # row 0 is written, mid-episode for both envs
+        _step_both(buffer, 2, [False, True])  # env 1's one-step terminal transition waits for env 0's pair
+    else:
+        _step_both(buffer, 0, [False, True])
+        _step_both(buffer, 1, [False, False])  # row 0 is written; env 1 is one step into its next pair
+        _step_both(buffer, 2, [False, False])  # env 1's pair is finished, env 0 is one step into its next pair
+    row = buffer.pos
+    written_ends = (buffer.dones[row - 1, 1], buffer.timeouts[row - 1, 1])
+    buffer.drop_unfinished_transitions()
+    _step_both(buffer, 10, [False, False])
+    _step_both(buffer, 11, [False, False])
+    assert buffer.pos == row + 1
+    # Env 1's row before its queued transition keeps its end: the cut goes after the env's last transition. Env 0's
+    # half-squashed pair is dropped, so its newest written transition is the one cut.
+    assert (buffer.dones[row - 1, 1], buffer.timeouts[row - 1, 1]) == written_ends
+    assert buffer.dones[row - 1, 0] == 1 and buffer.timeouts[row - 1, 0] == 1
+    assert buffer.dones[row, 1] == 1
+    assert buffer.timeouts[row, 1] == (0 if queued_transition_terminates else 1)
+
+
 DICT_SPACE = spaces.Dict(
     {"ids": spaces.Box(-np.inf, np.inf, (2,), np.float32), "grid": spaces.Box(-np.inf, np.inf, (2, 3), np.float32)}
 )
