@@ -4,9 +4,9 @@ Paper-style plots and tables from rl-zoo log folders (``<folder>/<algo>/<env>_<i
 - ``learning_curves.png``: mean evaluation return +- std across seeds, one panel per task, one line per algorithm;
 - ``aggregate_iqm.png``: IQM of normalized final scores across tasks and seeds, with stratified-bootstrap 95% CIs
   (rliable);
-- ``components_<algo>_<env>.png``: for each HMP run shown (best seed per algorithm and task), the component the
-  selector picks at each step of one episode, beside the action (the paper's Figure 2);
-- ``tsne_<algo>_<env>.png``: a t-SNE of the states of that episode, coloured by the selected component;
+- ``components_<algo>_<env>.png``: for each HMP run shown (best seed per algorithm and task), the component whose
+  mode acts at each step of one deterministic episode, beside the action (the paper's Figure 2);
+- ``tsne_<algo>_<env>.png``: a t-SNE of the states of that episode, coloured by the acting component;
 - ``results.md``: final return mean +- std per algorithm and task, and the aggregate IQM with its CI.
 
 Usage: python scripts/plot_results.py -f logs/fig3 [-f logs/other] [-o logs/fig3/plots] [--max-component-plots 4]
@@ -161,7 +161,7 @@ def plot_component_activation(rollout: ComponentRollout, title: str, path: Path)
     component_axis.scatter(steps, rollout.selected, c=colours[rollout.selected], s=6)
     component_axis.set_yticks(range(len(rollout.component_names)), rollout.component_names, fontsize=7)
     component_axis.set_ylim(-0.5, len(rollout.component_names) - 0.5)
-    component_axis.set_ylabel("selected")
+    component_axis.set_ylabel("acting")
     component_axis.set_xlabel("step")
     figure.tight_layout()
     figure.savefig(path, dpi=DPI)
@@ -186,7 +186,7 @@ def plot_state_embedding(rollout: ComponentRollout, title: str, path: Path, seed
     axis.set_title(f"t-SNE of visited states, {title}", fontsize=10)
     axis.set_xticks([])
     axis.set_yticks([])
-    axis.legend(fontsize=7, title="selected component")
+    axis.legend(fontsize=7, title="acting component")
     figure.tight_layout()
     figure.savefig(path, dpi=DPI)
     plt.close(figure)

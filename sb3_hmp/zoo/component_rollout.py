@@ -1,4 +1,4 @@
-"""One episode of a trained HMP agent, recording the component its selector picks at every step (Figure 2's data)."""
+"""One episode of a trained HMP agent, recording the component that acts at every step (Figure 2's data)."""
 
 import importlib
 from dataclasses import dataclass
@@ -17,7 +17,8 @@ class ComponentRollout:
     """
     :param observations: States the policy saw, [T, obs_dim].
     :param actions: Actions sent to the env, [T, action_dim].
-    :param selected: The selector's most likely component at each step, [T] (index into ``component_names``).
+    :param selected: The component whose mode was sent to the env at each step, [T] (index into
+        ``component_names``): ``predict(deterministic=True)``'s choice, not always the selector's favourite.
     :param selector_probabilities: pi^H(i|s) at each step, [T, M].
     :param rewards: Rewards, [T].
     :param component_names: Names in the selector's order, e.g. ``["0_gaussian", "1_categorical"]``.
@@ -40,7 +41,8 @@ def roll_out_components(
     vecnormalize_path: Path | None = None,
 ) -> ComponentRollout:
     """
-    Run the deterministic policy (the selector's most likely component, its mode) for one episode.
+    Run the deterministic policy (``HMPPolicy.deterministic_action``: the critic's best-rated mode among the components
+    the selector picks often enough) for one episode.
 
     :param model_path: A saved HMP model.
     :param env_id: Its Gymnasium id.
@@ -63,14 +65,22 @@ def roll_out_components(
     observation = env.reset()
     assert isinstance(observation, np.ndarray), "HMP's MlpPolicy takes Box observations"
 
-    records: dict[str, list[np.ndarray]] = {"observations": [], "actions": [], "probabilities": [], "rewards": []}
+    records: dict[str, list[np.ndarray]] = {
+        "observations": [],
+        "actions": [],
+        "selected": [],
+        "probabilities": [],
+        "rewards": [],
+    }
     for _ in range(max_steps):
         with th.no_grad():
             observation_tensor, _ = model.policy.obs_to_tensor(observation)
             probabilities = model.actor(observation_tensor).selector_log_probs.exp()[0].cpu().numpy()
+            acting_component = int(model.policy.deterministic_action(observation_tensor)[1][0])
         action, _ = model.predict(observation, deterministic=True)
         records["observations"].append(np.asarray(observation[0], dtype=float))
         records["probabilities"].append(probabilities)
+        records["selected"].append(np.asarray(acting_component))
         observation, reward, done, _ = env.step(action)
         assert isinstance(observation, np.ndarray)
         records["actions"].append(np.asarray(action[0], dtype=float))
@@ -82,7 +92,7 @@ def roll_out_components(
     return ComponentRollout(
         observations=np.stack(records["observations"]),
         actions=np.stack(records["actions"]),
-        selected=probabilities_array.argmax(axis=1),
+        selected=np.stack(records["selected"]),
         selector_probabilities=probabilities_array,
         rewards=np.array(records["rewards"]),
         component_names=model.actor.component_names(),

@@ -1,17 +1,25 @@
 import numpy as np
+import torch as th
 
+from sb3_hmp.hmp import HMP
 from sb3_hmp.zoo.component_rollout import roll_out_components
 from tests.zoo_runs import TASK, run_folders, zoo_logs  # noqa: F401
 
+PENDULUM_MAX_TORQUE = 2.0
 
-def test_rollout_records_the_selected_component_of_each_step(zoo_logs):  # noqa: F811
-    model = run_folders(zoo_logs, "hmp_tiny")[0] / f"{TASK}.zip"
-    rollout = roll_out_components(model, TASK, max_steps=50, seed=0)
-    assert rollout.observations.shape == (50, 3)
-    assert rollout.actions.shape == (50, 1)
-    assert np.all(np.abs(rollout.actions) <= 2.0)  # Pendulum's torque bound
-    assert set(rollout.component_names) == {"0_gaussian", "1_categorical"}
-    assert np.allclose(rollout.selector_probabilities.sum(axis=1), 1.0, atol=1e-5)
-    assert np.array_equal(rollout.selected, rollout.selector_probabilities.argmax(axis=1))
+
+def test_rollout_records_the_component_whose_mode_acts_at_each_step(zoo_logs):  # noqa: F811
+    model_path = run_folders(zoo_logs, "hmp_tiny")[0] / f"{TASK}.zip"
+    rollout = roll_out_components(model_path, TASK, max_steps=50, seed=0)
+    assert rollout.observations.shape == (50, 3) and rollout.actions.shape == (50, 1)
+    assert rollout.component_names == ["0_gaussian", "1_categorical"]
+    # Each action sent is the recorded component's mode at that state, mapped from [-1, 1] onto the torque bound.
+    model = HMP.load(model_path, device="cpu")
+    with th.no_grad():
+        mixture = model.actor(th.as_tensor(rollout.observations, dtype=th.float32))
+        modes = model.actor.component_modes(mixture).numpy()  # [M, T, D]
+    acted_modes = modes[rollout.selected, np.arange(len(rollout.selected))]
+    np.testing.assert_allclose(rollout.actions, acted_modes * PENDULUM_MAX_TORQUE, atol=1e-5)
+    np.testing.assert_allclose(rollout.selector_probabilities, mixture.selector_log_probs.exp().numpy(), atol=1e-6)
     # A full episode stops at Pendulum's 200-step limit.
-    assert len(roll_out_components(model, TASK, max_steps=500, seed=0).rewards) == 200
+    assert len(roll_out_components(model_path, TASK, max_steps=500, seed=0).rewards) == 200
