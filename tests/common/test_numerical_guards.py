@@ -184,5 +184,6 @@ def test_training_keeps_every_dual_finite_and_positive():
     model = _model()
     model.learn(250)
     values = th.cat([model.duals.temperature(), model.duals.penalty_temperature(), model.duals.multipliers()])
-    assert th.isfinite(values).all() and (values > 0).all()
+    floor = th.nn.functional.softplus(th.tensor(MIN_LOG_DUAL)) + DUAL_OFFSET
+    assert th.isfinite(values).all() and (values >= floor * (1 - 1e-6)).all()
     assert model._n_updates > 100

@@ -174,9 +174,12 @@ def test_bad_model_file_names_the_file_and_the_fix(saved_model, tmp_path, make_f
 
 
 def test_the_intact_file_loads_with_or_without_zip_suffix(saved_model):
-    assert isinstance(HMP.load(saved_model), HMP)
-    assert isinstance(HMP.load(saved_model.with_suffix("")), HMP)
-    assert np.isfinite(HMP.load(saved_model).duals.temperature().item())
+    with_suffix, without_suffix = HMP.load(saved_model), HMP.load(saved_model.with_suffix(""))
+    observations = np.linspace(-1, 1, 12, dtype=np.float32).reshape(4, 3)
+    np.testing.assert_array_equal(
+        with_suffix.predict(observations, deterministic=True)[0], without_suffix.predict(observations, deterministic=True)[0]
+    )
+    assert with_suffix.duals.temperature().item() == pytest.approx(10.0, rel=1e-5)  # the untrained model's initial eta
 
 
 @pytest.mark.parametrize(

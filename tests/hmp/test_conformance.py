@@ -620,7 +620,14 @@ def test_vecnormalize_follows_set_env(make_env):
 
 @pytest.mark.parametrize("net_arch", [[], [4], [4, 4], dict(qf=[8], pi=[8, 4])], ids=str)
 def test_custom_net_arch_trains(net_arch):
-    tiny_hmp(policy_kwargs=dict(net_arch=net_arch), learning_starts=100).learn(200)
+    # The widths themselves are checked in test_policy_kwargs.py; here every architecture takes gradient steps.
+    model = tiny_hmp(policy_kwargs=dict(net_arch=net_arch), learning_starts=100)
+    before = [parameter.detach().clone() for parameter in (*model.actor.parameters(), *model.critic.parameters())]
+    model.learn(200)
+    after = [*model.actor.parameters(), *model.critic.parameters()]
+    assert model._n_updates > 0
+    assert all(th.isfinite(parameter).all() for parameter in after)
+    assert sum(not th.equal(old, new) for old, new in zip(before, after, strict=True)) > len(before) // 2
 
 
 @pytest.mark.parametrize("optimizer_kwargs", [None, dict(weight_decay=0.0)], ids=["default", "weight_decay"])

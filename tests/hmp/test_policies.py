@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from scipy.stats import kstest, norm, uniform
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
 from sb3_hmp.common.mpo_losses import decoupled_mixture_log_probs, weighted_log_likelihood_loss
@@ -19,26 +20,6 @@ def make_actor(components="NKCD", action_dim=2, selector="conditional"):
         for parameter in actor.parameters():
             parameter.add_(0.3 * th.randn_like(parameter))
     return actor
-
-
-def test_mixture_log_prob_is_the_log_of_the_weighted_sum():
-    actor = make_actor()
-    obs = th.rand(5, 3) * 2 - 1
-    mixture = actor(obs)
-    actions = th.rand(7, 5, 2) * 2.4 - 1.2
-    component = actor.component_log_probs(mixture, actions).exp()  # [M, N, B]
-    weights = mixture.selector_log_probs.exp()  # [B, M]
-    manual = th.log(sum(weights[:, i] * component[i] for i in range(actor.n_components)))
-    assert th.allclose(actor.log_prob(mixture, actions), manual, atol=1e-5)
-
-
-def test_sampling_picks_components_by_the_selector():
-    actor = make_actor("NC2", action_dim=1)
-    obs = th.zeros(1, 3)
-    mixture = actor(obs)
-    _, chosen = actor.sample(mixture, 20_000)
-    frequencies = np.bincount(chosen.reshape(-1).numpy(), minlength=2) / 20_000
-    np.testing.assert_allclose(frequencies, mixture.selector_log_probs.exp()[0].detach().numpy(), atol=0.015)
 
 
 class _QuadraticCritic(th.nn.Module):
@@ -77,6 +58,47 @@ def _nc2_policy(gaussian_mean: float, gaussian_probability: float, peak: float, 
     return policy
 
 
+# The hand-set NC2 of ``_nc2_policy``: Gaussian N(0.2, 0.3) with selector probability 0.7, and a bang-bang head with
+# P(+1) = sigmoid(1.5) whose bins are scored uniform on their balls inside the box, [0.9, 1] and [-1, -0.9] (density
+# 1/delta = 10 on each, delta = 0.1); outside every ball the head's density is the floor 1e-8.
+NC2_GAUSSIAN_MEAN, NC2_GAUSSIAN_STD, NC2_GAUSSIAN_PROBABILITY = 0.2, 0.3, 0.7
+NC2_PLUS_ONE = 1 / (1 + np.exp(-1.5))
+
+
+def _nc2_reference_density(actions: np.ndarray) -> np.ndarray:
+    gaussian = norm.pdf(actions, NC2_GAUSSIAN_MEAN, NC2_GAUSSIAN_STD)
+    bang_bang = np.where(actions >= 0.9, 10 * NC2_PLUS_ONE, 0.0) * (actions <= 1.0)
+    bang_bang += np.where(actions <= -0.9, 10 * (1 - NC2_PLUS_ONE), 0.0) * (actions >= -1.0)
+    bang_bang = np.where(bang_bang > 0, bang_bang, 1e-8)
+    return NC2_GAUSSIAN_PROBABILITY * gaussian + (1 - NC2_GAUSSIAN_PROBABILITY) * bang_bang
+
+
+def test_mixture_log_prob_is_the_log_of_the_weighted_sum_of_the_component_densities():
+    actor = _nc2_policy(NC2_GAUSSIAN_MEAN, NC2_GAUSSIAN_PROBABILITY, peak=0.0).actor
+    actions = np.array([-1.3, -0.97, -0.93, -0.5, 0.0, 0.2, 0.5, 0.91, 0.99, 1.0, 1.4])
+    with th.no_grad():
+        mixture = actor(th.zeros(1, 3))
+        log_probs = actor.log_prob(mixture, th.as_tensor(actions, dtype=th.float32).view(-1, 1, 1))  # [N, B=1]
+    np.testing.assert_allclose(log_probs[:, 0].numpy(), np.log(_nc2_reference_density(actions)), rtol=1e-5, atol=1e-5)
+
+
+def test_sampling_picks_components_by_the_selector_and_each_samples_its_own_density():
+    actor = _nc2_policy(NC2_GAUSSIAN_MEAN, NC2_GAUSSIAN_PROBABILITY, peak=0.0).actor
+    names = [name.split("_", 1)[1] for name in actor.component_names()]
+    gaussian, categorical = names.index("gaussian"), names.index("categorical")
+    with th.no_grad():
+        actions, chosen = actor.sample(actor(th.zeros(1, 3)), 20_000)
+    actions, chosen = actions.reshape(-1).numpy(), chosen.reshape(-1).numpy()
+    assert np.mean(chosen == gaussian) == pytest.approx(NC2_GAUSSIAN_PROBABILITY, abs=0.015)
+    # The Gaussian's samples follow N(0.2, 0.3) (Kolmogorov-Smirnov against scipy), unclipped.
+    assert kstest(actions[chosen == gaussian], norm(NC2_GAUSSIAN_MEAN, NC2_GAUSSIAN_STD).cdf).pvalue > 1e-3
+    # The bang-bang head's samples lie in its two balls inside the box, uniform there, +1 with P = sigmoid(1.5).
+    bang_bang = actions[chosen == categorical]
+    assert np.all((np.abs(bang_bang) >= 0.9) & (np.abs(bang_bang) <= 1.0))
+    assert np.mean(bang_bang > 0) == pytest.approx(NC2_PLUS_ONE, abs=0.02)
+    assert kstest(np.abs(bang_bang), uniform(0.9, 0.1).cdf).pvalue > 1e-3
+
+
 @pytest.mark.parametrize(
     "gaussian_mean, gaussian_probability, peak, threshold, expected",
     [
@@ -102,9 +124,19 @@ def test_batched_group_network_equals_each_member_run_alone(components):
     family = make_family(specs[0], 2, 0.1)
     network = ComponentGroupNetwork(3, specs, family)
     features = th.randn(5, 3)
-    batched = network(features)
-    alone = th.stack([layers[1](network.activation(layers[0](features))) for layers in network.members])
-    assert th.allclose(batched, alone, atol=1e-6)
+    with th.no_grad():
+        batched = network(features).numpy()
+
+    def elu(x: np.ndarray) -> np.ndarray:
+        return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+
+    def numpy_member(layers) -> np.ndarray:  # the member's own weights in float64 numpy: x W0' + b0, ELU, W1' + b1
+        (w0, b0), (w1, b1) = (
+            (layer.weight.detach().double().numpy(), layer.bias.detach().double().numpy()) for layer in layers
+        )
+        return elu(features.double().numpy() @ w0.T + b0) @ w1.T + b1
+
+    np.testing.assert_allclose(batched, np.stack([numpy_member(layers) for layers in network.members]), atol=1e-5)
 
 
 def test_components_are_grouped_but_names_keep_the_users_order():

@@ -17,7 +17,9 @@ def test_runs_are_read_from_rl_zoo_folders(zoo_logs):  # noqa: F811
         assert np.all(record.mean_returns < 0)  # Pendulum returns
     table = summary_table(records)
     assert list(table["timesteps"]) == [STEPS] * 4
-    assert table["final_return"].tolist() == [record.mean_returns[-1] for record in records]
+    for record, final in zip(records, table["final_return"], strict=True):
+        with np.load(record.path / "evaluations.npz") as evaluations:
+            assert final == pytest.approx(evaluations["results"][-1].mean())
 
 
 def test_runs_without_evaluations_are_skipped(tmp_path):
@@ -30,10 +32,11 @@ def test_markdown_table_formats_floats():
     assert text.splitlines() == ["| algo | score |", "|---|---|", "| a | 1.2 |", "| b | 5.0 |"]
 
 
-def _run_with_config(folder, algo: str, config: dict):
+def _run_with_config(folder, algo: str, config: dict, results=((-1000.0,),)):
     run = folder / algo / "Pendulum-v1_1"
     (run / "Pendulum-v1").mkdir(parents=True)
-    np.savez(run / "evaluations.npz", timesteps=np.array([100]), results=np.array([[-1000.0]]))
+    timesteps = 100 * np.arange(1, len(results) + 1)
+    np.savez(run / "evaluations.npz", timesteps=timesteps, results=np.array(results))
     (run / "Pendulum-v1" / "args.yml").write_text(yaml.dump({"env": "Pendulum-v1", "seed": 0}))
     (run / "Pendulum-v1" / "config.yml").write_text(yaml.dump(config))
     return read_run(run)
@@ -56,3 +59,10 @@ def test_the_cadence_is_read_from_the_runs_configuration(tmp_path, algo, config,
 
 def test_a_cadence_counted_in_episodes_has_no_fixed_rate(tmp_path):
     assert np.isnan(_run_with_config(tmp_path, "sac", {"train_freq": [1, "episode"]}).updates_per_env_step)
+
+
+def test_final_and_best_are_means_over_each_evaluations_episodes(tmp_path):
+    # Three evaluations of two episodes: means -900, -400 and -650.
+    results = ((-1000.0, -800.0), (-500.0, -300.0), (-600.0, -700.0))
+    row = summary_table([_run_with_config(tmp_path, "sac", {}, results)]).iloc[0]
+    assert (row["timesteps"], row["final_return"], row["best_return"]) == (300, -650.0, -400.0)
