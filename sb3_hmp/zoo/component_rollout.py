@@ -76,8 +76,11 @@ def roll_out_components(
         with th.no_grad():
             observation_tensor, _ = model.policy.obs_to_tensor(observation)
             probabilities = model.actor(observation_tensor).selector_log_probs.exp()[0].cpu().numpy()
-            acting_component = int(model.policy.deterministic_action(observation_tensor)[1][0])
-        action, _ = model.predict(observation, deterministic=True)
+            # predict(deterministic=True)'s own rule and mapping onto the env's bounds, called once for the action
+            # and the index of the component whose mode it is.
+            modes, acting_components = model.policy.deterministic_action(observation_tensor)
+        action = model.policy.unscale_action(modes.cpu().numpy())
+        acting_component = int(acting_components[0])
         records["observations"].append(np.asarray(observation[0], dtype=float))
         records["probabilities"].append(probabilities)
         records["selected"].append(np.asarray(acting_component))
