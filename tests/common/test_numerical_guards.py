@@ -163,10 +163,13 @@ def test_finite_values_pass():
     check_finite_tensor("critic loss", th.tensor(1e30), 0, {"Q(s, a)": th.tensor([float("nan")])})
 
 
+# The least value a dual can take: softplus of the clipped log-parameter, plus the offset.
+DUAL_FLOOR = th.nn.functional.softplus(th.tensor(MIN_LOG_DUAL)) + DUAL_OFFSET
+
+
 def test_duals_stay_finite_and_positive_under_extreme_gradients():
     duals = MPODuals(1e-6, 1e-6, [1e-6, 1000.0])
     optimizer = th.optim.Adam(duals.parameters(), lr=1.0)
-    floor = th.nn.functional.softplus(th.tensor(MIN_LOG_DUAL)) + DUAL_OFFSET
     for direction in (1e30, -1e30):  # push every dual towards 0, then towards infinity
         for _ in range(300):
             optimizer.zero_grad()
@@ -176,7 +179,7 @@ def test_duals_stay_finite_and_positive_under_extreme_gradients():
             duals.project_()
             values = th.cat([duals.temperature(), duals.penalty_temperature(), duals.multipliers()])
             assert th.isfinite(values).all()
-            assert (values >= floor * (1 - 1e-6)).all()
+            assert (values >= DUAL_FLOOR * (1 - 1e-6)).all()
         check_duals(duals, ["selector", "0_gaussian/mean"], 0)
 
 
@@ -184,6 +187,5 @@ def test_training_keeps_every_dual_finite_and_positive():
     model = _model()
     model.learn(250)
     values = th.cat([model.duals.temperature(), model.duals.penalty_temperature(), model.duals.multipliers()])
-    floor = th.nn.functional.softplus(th.tensor(MIN_LOG_DUAL)) + DUAL_OFFSET
-    assert th.isfinite(values).all() and (values >= floor * (1 - 1e-6)).all()
+    assert th.isfinite(values).all() and (values >= DUAL_FLOOR * (1 - 1e-6)).all()
     assert model._n_updates > 100
