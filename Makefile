@@ -15,7 +15,7 @@ TASKS ?=
 
 .PHONY: install test pytest test-slow lint format check-codestyle type commit-checks clean train-demo \
 	bench-update bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
-	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results results-table plots
+	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-resume results-table plots
 
 # The CPU build of torch is installed first, so the torch range in setup.cfg adds nothing (a CUDA build is several GB).
 install:
@@ -71,7 +71,9 @@ clean:
 
 # >>> zoo benchmarks
 # rl-zoo benchmark grids (docs/zoo.md). Overrides: TASKS (Gymnasium ids), SEEDS, STEPS (env steps per run; empty: each
-# config's n_timesteps, the paper's budget), JOBS (runs at once, one core each). Results: logs/<target>/<algo>/<env>_<id>/.
+# config's n_timesteps, the paper's budget), JOBS (runs at once, one core each), CHECKPOINT_FREQ (env steps between
+# crash-safe checkpoints; `make benchmark-resume FOLDER=logs/<target>` continues the interrupted runs).
+# Results: logs/<target>/<algo>/<env>_<id>/.
 DMC_TASKS = sb3_hmp/dmc-cartpole-swingup-v0 sb3_hmp/dmc-cheetah-run-v0 sb3_hmp/dmc-finger-spin-v0 \
 	sb3_hmp/dmc-quadruped-run-v0 sb3_hmp/dmc-humanoid-run-v0 sb3_hmp/dmc-reacher-hard-v0 sb3_hmp/dmc-walker-walk-v0
 ANYMAL_TASKS = sb3_hmp/anymal-walk-v0 sb3_hmp/anymal-run-v0
@@ -83,7 +85,7 @@ FIGURE_TASKS = sb3_hmp/dmc-cartpole-swingup-v0
 EVAL_FREQ ?= 10000
 EVAL_EPISODES ?= 10
 BENCHMARK = $(PYTHON) scripts/run_benchmark.py --seeds $(SEEDS) --jobs $(JOBS) --eval-freq $(EVAL_FREQ) \
-	--eval-episodes $(EVAL_EPISODES) $(if $(STEPS),--steps $(STEPS))
+	--eval-episodes $(EVAL_EPISODES) $(if $(STEPS),--steps $(STEPS)) $(if $(CHECKPOINT_FREQ),--checkpoint-freq $(CHECKPOINT_FREQ))
 BASELINE_ALGOS = hmp_nkcd hmp_rhpo hmp_mpo sac ddpg
 
 benchmark-dmc:
@@ -102,6 +104,10 @@ RESULTS_ALGOS = sac hmp_mpo hmp_nc2 hmp_nkcd
 benchmark-results:
 	$(BENCHMARK) --steps $(or $(STEPS),100000) --algos $(RESULTS_ALGOS) --tasks $(or $(TASKS),$(RESULTS_TASKS)) \
 		-f logs/results-dmc
+
+benchmark-resume:
+	@test -n "$(FOLDER)" || { echo "make benchmark-resume: set FOLDER, e.g. FOLDER=logs/results-dmc"; exit 1; }
+	$(PYTHON) scripts/run_benchmark.py --resume --jobs $(JOBS) -f $(FOLDER)
 
 results-table:
 	$(PYTHON) scripts/results_table.py -f logs/results-dmc

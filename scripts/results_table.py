@@ -28,7 +28,15 @@ PUBLISHED_AT_100K = {
     "sb3_hmp/dmc-reacher-hard-v0": {"MPO": 136},
 }
 BEGIN, END = "<!-- results-table -->", "<!-- /results-table -->"
-COPIED_FILES = ("evaluations.npz", "*/args.yml", "*/config.yml", "*/command.txt", "0.monitor.csv", "training_log.csv")
+COPIED_FILES = (
+    "evaluations.npz",
+    "*/args.yml",
+    "*/config.yml",
+    "*/command.txt",
+    "0.monitor.csv",
+    "training_log.csv",
+    "resumes.json",
+)
 
 
 def run_identity(run_folder: Path) -> str:

@@ -3,10 +3,15 @@ Run an algorithm x task x seed grid of rl-zoo trainings on this machine (the Mak
 the summary table of every run in the log folder.
 
 Usage: python scripts/run_benchmark.py --algos hmp_nc2 hmp_n0.3 --tasks sb3_hmp/dmc-cartpole-swingup-v0 --seeds 0 1 2 \
-    [--steps 100000] [--jobs 1] [-f logs/fig3]
+    [--steps 100000] [--jobs 1] [-f logs/fig3] [--checkpoint-freq 10000]
+       python scripts/run_benchmark.py --resume [--jobs 1] -f logs/fig3
+
+With --checkpoint-freq every run saves crash-safe checkpoints under <log folder>/checkpoints/; --resume then continues
+every run of the log folder that has a checkpoint but no final model (python -m sb3_hmp.resume), in its own folder.
 """
 
 import argparse
+import subprocess
 import sys
 import threading
 import time
@@ -14,24 +19,31 @@ from collections import defaultdict
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
-from sb3_hmp.zoo.experiments import TrainRun, launch_run, make_grid
+from sb3_hmp.zoo.experiments import TrainRun, launch_run, make_grid, run_environment
 from sb3_hmp.zoo.results import find_runs, markdown_table, summary_table
+from sb3_hmp.zoo.resume import resume_command, unfinished_runs
 
 
 def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--algos", nargs="+", required=True, help="rl-zoo algorithms, e.g. hmp_nkcd sac ddpg")
-    parser.add_argument("--tasks", nargs="+", required=True, help="Gymnasium ids")
+    parser.add_argument("--algos", nargs="+", help="rl-zoo algorithms, e.g. hmp_nkcd sac ddpg")
+    parser.add_argument("--tasks", nargs="+", help="Gymnasium ids")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=None, help="env steps per run (default: the config's n_timesteps)")
     parser.add_argument("--jobs", type=int, default=1, help="runs at the same time (one CPU core each)")
     parser.add_argument("--eval-freq", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("-f", "--log-folder", type=Path, default=Path("logs"))
+    parser.add_argument("--checkpoint-freq", type=int, default=None, help="env steps between crash-safe checkpoints")
+    parser.add_argument("--resume", action="store_true", help="continue the log folder's interrupted runs instead")
     parser.add_argument("extra", nargs=argparse.REMAINDER, help="after --: more sb3_hmp.train arguments")
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error(f"--jobs must be a positive integer, got {args.jobs}.")
+    if args.resume and (args.algos or args.tasks or args.checkpoint_freq is not None):
+        parser.error("--resume continues the runs in -f with their own settings: drop --algos, --tasks, --checkpoint-freq.")
+    if not args.resume and not (args.algos and args.tasks):
+        parser.error("--algos and --tasks are required (or --resume to continue the runs in -f).")
     args.extra = [item for item in args.extra if item != "--"]
     return args
 
@@ -47,8 +59,41 @@ def run_one(run: TrainRun, log_file: Path, start_lock: threading.Lock) -> tuple[
     return run, process.wait(), time.time() - start
 
 
+def resume_one(run_folder: Path, log_file: Path) -> tuple[str, int, float]:
+    """:return: The run folder, the exit status and the wall time of its resume; its output goes to ``log_file``."""
+    start = time.time()
+    log_file.parent.mkdir(parents=True, exist_ok=True)
+    with log_file.open("w") as output:
+        status = subprocess.run(resume_command(run_folder), env=run_environment(), stdout=output, stderr=subprocess.STDOUT)
+    return str(run_folder), status.returncode, time.time() - start
+
+
+def resume_all(args: argparse.Namespace) -> list[str]:
+    """:return: The run folders whose resume failed."""
+    folders = unfinished_runs(args.log_folder)
+    print(f"{len(folders)} interrupted runs with checkpoints under {args.log_folder}/, {args.jobs} at a time")
+    failures = []
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = []
+        for folder in folders:
+            label = f"{folder.parent.name}_{folder.name}"
+            futures.append(
+                pool.submit(resume_one, folder, args.log_folder / "stdout" / f"resume_{label}_{int(time.time())}.log")
+            )
+        for done, future in enumerate(as_completed(futures), start=1):
+            folder_name, status, seconds = future.result()
+            print(f"[{done}/{len(folders)}] {folder_name}: {'ok' if status == 0 else f'FAILED ({status})'} in {seconds:.0f} s")
+            if status != 0:
+                failures.append(folder_name)
+    return failures
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_arguments(argv)
+    if args.resume:
+        failures = resume_all(args)
+        write_summary(args.log_folder, failures)
+        return 1 if failures else 0
     try:
         eval_freq = args.eval_freq if args.steps is None else min(args.eval_freq, max(args.steps // 2, 1))
         runs = make_grid(
@@ -60,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
             eval_freq,
             args.eval_episodes,
             tuple(args.extra),
+            args.checkpoint_freq,
         )
     except ValueError as error:
         sys.exit(f"run_benchmark: error: {error}")
@@ -76,13 +122,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{done}/{len(runs)}] {run.name}: {'ok' if status == 0 else f'FAILED ({status})'} in {seconds:.0f} s")
             if status != 0:
                 failures.append(run.name)
-    table = summary_table(find_runs([args.log_folder]))
-    table.to_csv(args.log_folder / "results.csv", index=False)
-    (args.log_folder / "results.md").write_text(markdown_table(table.drop(columns="path")))
+    write_summary(args.log_folder, failures)
+    return 1 if failures else 0
+
+
+def write_summary(log_folder: Path, failures: list[str]) -> None:
+    """Write and print the summary table of every run in the log folder."""
+    table = summary_table(find_runs([log_folder]))
+    table.to_csv(log_folder / "results.csv", index=False)
+    (log_folder / "results.md").write_text(markdown_table(table.drop(columns="path")))
     print(table.drop(columns="path").to_string(index=False))
     if failures:
-        print(f"{len(failures)} runs failed (see {args.log_folder}/stdout/): {failures}")
-    return 1 if failures else 0
+        print(f"{len(failures)} runs failed (see {log_folder}/stdout/): {failures}")
 
 
 if __name__ == "__main__":

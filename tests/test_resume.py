@@ -1,6 +1,7 @@
 """
-``python -m sb3_hmp.resume``: an rl-zoo run killed after a checkpoint and resumed ends where the uninterrupted run
-ends, in its own folder, with its evaluation and monitor history whole; and bad input is refused before any work.
+``python -m sb3_hmp.resume`` (through ``scripts/run_benchmark.py --resume``): an rl-zoo run killed after a checkpoint
+and resumed ends where the uninterrupted run ends, in its own folder, with its evaluation and monitor history whole;
+and bad input is refused before any work.
 """
 
 import json
@@ -22,16 +23,16 @@ CRASH_AT = 650  # after the checkpoint at 400, the evaluations at 450 and 600 an
 
 
 def _train(log_folder: Path, variants: Path, crash_marker: Path | None = None):
-    callbacks = [
-        {"sb3_hmp.common.checkpoints.CrashSafeCheckpoint": {"save_freq": SAVE_FREQ, "save_path": str(log_folder / "ckpt")}}
-    ]
+    # Through the benchmark runner, which adds the checkpoint callback to the user's -params callbacks.
+    extra = []
     if crash_marker is not None:
-        callbacks.append({"tests.zoo.crash_callbacks.CrashOnce": {"at_steps": CRASH_AT, "marker": str(crash_marker)}})
+        crash = {"tests.zoo.crash_callbacks.CrashOnce": {"at_steps": CRASH_AT, "marker": str(crash_marker)}}
+        extra = ["--", "-params", f"callback:{[crash]!r}"]
     return run_python(
         [
-            *("-m", "sb3_hmp.train", "--algo", "hmp_tiny", "--env", TASK, "-conf", "zoo_configs/hmp.yml"),
-            *("--gym-packages", "sb3_hmp.envs", "-f", str(log_folder), "-n", str(TOTAL), "--seed", "0"),
-            *("--eval-freq", str(EVAL_FREQ), "--eval-episodes", "1", "-params", f"callback:{callbacks!r}"),
+            *("scripts/run_benchmark.py", "--algos", "hmp_tiny", "--tasks", TASK, "--seeds", "0", "--steps", str(TOTAL)),
+            *("--eval-freq", str(EVAL_FREQ), "--eval-episodes", "1", "--checkpoint-freq", str(SAVE_FREQ)),
+            *("-f", str(log_folder), *extra),
         ],
         variants,
     )
@@ -56,14 +57,16 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "evaluations": np.load(run_folder / "evaluations.npz")["timesteps"].tolist(),
         "episodes": len(_monitor(run_folder)),
     }
-    resumed = run_python(["-m", "sb3_hmp.resume", str(run_folder)], variants)
+    resumed = run_python(["scripts/run_benchmark.py", "--resume", "-f", str(base / "crashed")], variants)
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    assert "1 interrupted runs with checkpoints" in resumed.stdout
+    (resume_log,) = (base / "crashed" / "stdout").glob("resume_*.log")
     return {
         "uninterrupted": base / "uninterrupted" / "hmp_tiny" / f"{TASK}_1",
         "resumed": run_folder,
         "variants": variants,
         "before_resume": before_resume,  # type: ignore[dict-item]
-        "output": resumed.stdout,  # type: ignore[dict-item]
+        "output": resume_log.read_text(),  # type: ignore[dict-item]
     }
 
 

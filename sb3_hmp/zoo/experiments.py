@@ -7,6 +7,7 @@ of one algorithm and task that start together would share a folder: launchers st
 each once the previous one has created its folder (``launch_run``), and let them train in parallel.
 """
 
+import ast
 import itertools
 import os
 import re
@@ -15,10 +16,12 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from sb3_hmp.zoo.variants import variant_of
 
 CONFIG_FOLDER = Path("zoo_configs")
+CHECKPOINT_CALLBACK = "sb3_hmp.common.checkpoints.CrashSafeCheckpoint"
 
 
 def config_file_for(algo: str, config_folder: Path = CONFIG_FOLDER) -> Path:
@@ -40,6 +43,8 @@ class TrainRun:
     :param eval_freq: Env steps between evaluations.
     :param eval_episodes: Episodes per evaluation.
     :param extra_args: More rl-zoo arguments, e.g. ``("-params", "learning_starts:100")``.
+    :param checkpoint_freq: Env steps between crash-safe checkpoints (``python -m sb3_hmp.resume`` continues from the
+        newest), saved under ``checkpoint_folder``; None saves none.
     """
 
     algo: str
@@ -50,6 +55,12 @@ class TrainRun:
     eval_freq: int = 10_000
     eval_episodes: int = 10
     extra_args: tuple[str, ...] = field(default_factory=tuple)
+    checkpoint_freq: int | None = None
+
+    @property
+    def checkpoint_folder(self) -> Path:
+        """:return: Where the run's checkpoints go, ``<log_folder>/checkpoints/<algo>_<env>_seed<seed>``."""
+        return self.log_folder / "checkpoints" / f"{self.algo}_{self.env_id.replace('/', '-')}_seed{self.seed}"
 
     @property
     def name(self) -> str:
@@ -63,7 +74,31 @@ class TrainRun:
         command += ["--seed", str(self.seed), "--eval-freq", str(self.eval_freq), "--eval-episodes", str(self.eval_episodes)]
         if self.n_timesteps is not None:
             command += ["-n", str(self.n_timesteps)]
-        return [*command, *self.extra_args]
+        extra_args = list(self.extra_args)
+        if self.checkpoint_freq is not None:
+            checkpoint = {CHECKPOINT_CALLBACK: {"save_freq": self.checkpoint_freq, "save_path": str(self.checkpoint_folder)}}
+            _add_callback(extra_args, checkpoint)
+        return [*command, *extra_args]
+
+
+def _add_callback(arguments: list[str], callback: dict[str, dict[str, Any]]) -> None:
+    """
+    Add a callback to the ``callback`` item of the arguments' ``-params`` (rl-zoo keeps only the last ``-params`` and
+    the last ``callback`` item, so the user's callbacks and this one must travel in one list), in place.
+    """
+    flags = [index for index, argument in enumerate(arguments) if argument in ("-params", "--hyperparams")]
+    if not flags:
+        arguments += ["-params", f"callback:{[callback]!r}"]
+        return
+    end = flags[-1] + 1
+    while end < len(arguments) and not arguments[end].startswith("-"):
+        end += 1
+    for index in range(flags[-1] + 1, end):
+        if arguments[index].startswith("callback:"):
+            given = ast.literal_eval(arguments[index][len("callback:") :])
+            arguments[index] = f"callback:{[*(given if isinstance(given, list) else [given]), callback]!r}"
+            return
+    arguments.insert(end, f"callback:{[callback]!r}")
 
 
 def make_grid(
@@ -75,6 +110,7 @@ def make_grid(
     eval_freq: int = 10_000,
     eval_episodes: int = 10,
     extra_args: tuple[str, ...] = (),
+    checkpoint_freq: int | None = None,
 ) -> list[TrainRun]:
     """
     All algorithm x task x seed runs, after checking that every config file exists (arguments as in ``TrainRun``).
@@ -88,10 +124,20 @@ def make_grid(
             raise ValueError(f"algorithm {algo!r}: no config file {config_file_for(algo)}. Add one or drop the algorithm.")
     if eval_freq < 1 or eval_episodes < 1 or (n_timesteps is not None and n_timesteps < 1):
         raise ValueError("steps, eval frequency and eval episodes must be positive integers.")
+    if checkpoint_freq is not None and checkpoint_freq < 1:
+        raise ValueError(f"the checkpoint frequency must be a positive integer (env steps), got {checkpoint_freq}.")
     return [
-        TrainRun(algo, env_id, seed, log_folder, n_timesteps, eval_freq, eval_episodes, tuple(extra_args))
+        TrainRun(algo, env_id, seed, log_folder, n_timesteps, eval_freq, eval_episodes, tuple(extra_args), checkpoint_freq)
         for env_id, algo, seed in itertools.product(env_ids, algos, seeds)
     ]
+
+
+def run_environment() -> dict[str, str]:
+    """
+    :return: The environment of a run's process: unbuffered, so that rl-zoo's folder line reaches the log at once, and
+        one thread (small networks on a CPU).
+    """
+    return {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def launch_run(
@@ -107,10 +153,8 @@ def launch_run(
     :return: The running process, and its run folder (None if it exited first, e.g. on a config error).
     """
     log_file.parent.mkdir(parents=True, exist_ok=True)
-    # Unbuffered, so that the folder line reaches the file at once; one thread per run (small networks on a CPU).
-    environment = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     with log_file.open("w") as output:
-        process = subprocess.Popen(run.command(), cwd=cwd, env=environment, stdout=output, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(run.command(), cwd=cwd, env=run_environment(), stdout=output, stderr=subprocess.STDOUT)
     while True:
         found = re.search(r"^Log path: (.+)$", log_file.read_text(), flags=re.MULTILINE)
         if found:

@@ -12,6 +12,7 @@ RNG states, so the training is the uninterrupted run's (see ``docs/reliability.m
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,9 +26,9 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_hmp.common.checkpoints import CHECKPOINT_PREFIX, checkpoint_steps, latest_checkpoint, load_checkpoint
+from sb3_hmp.zoo.experiments import CHECKPOINT_CALLBACK
 from sb3_hmp.zoo.results import WALL_TIME_FILE
 
-CHECKPOINT_CALLBACK = "sb3_hmp.common.checkpoints.CrashSafeCheckpoint"
 RESUMES_FILE = "resumes.json"
 
 
@@ -220,3 +221,25 @@ def resume_run(run_folder: str | os.PathLike[str], checkpoints: str | os.PathLik
     assert model.env is not None
     model.env.close()
     return checkpoint
+
+
+def unfinished_runs(log_folder: str | os.PathLike[str]) -> list[Path]:
+    """
+    :param log_folder: An rl-zoo ``-f`` folder.
+    :return: Its run folders (``<algo>/<env>_<id>``) without a final model that have a complete checkpoint to resume.
+    """
+    found = []
+    for args_file in sorted(Path(log_folder).glob("*/*/*/args.yml")):
+        run_folder = args_file.parent.parent
+        env_name = str(saved_arguments(run_folder).env).replace("/", "-")
+        if (run_folder / f"{env_name}.zip").is_file():
+            continue
+        folder = checkpoint_folder_of(dict(_read_yaml(_zoo_file(run_folder, "config.yml")) or {}))
+        if folder is not None and latest_checkpoint(folder) is not None:
+            found.append(run_folder)
+    return found
+
+
+def resume_command(run_folder: Path, python: str = sys.executable) -> list[str]:
+    """:return: The ``python -m sb3_hmp.resume`` command line that continues ``run_folder``."""
+    return [python, "-m", "sb3_hmp.resume", str(run_folder)]

@@ -21,6 +21,10 @@ def test_the_grid_is_summarized_in_one_table(zoo_logs):  # noqa: F811
         (["--algos", "sac", "--tasks", TASK, "--jobs", "0"], "--jobs must be a positive integer"),
         (["--algos", "hmp", "--tasks", TASK, "--seeds"], "expected at least one argument"),
         (["--algos", "crossq", "--tasks", TASK], "no config file zoo_configs/crossq.yml"),
+        (["--tasks", TASK], "--algos and --tasks are required (or --resume"),
+        (["--resume", "--algos", "sac"], "--resume continues the runs in -f with their own settings"),
+        (["--resume", "--checkpoint-freq", "100"], "drop --algos, --tasks, --checkpoint-freq"),
+        (["--algos", "sac", "--tasks", TASK, "--checkpoint-freq", "0"], "checkpoint frequency must be a positive"),
     ],
 )
 def test_bad_arguments_are_refused(arguments, message, tmp_path, capsys):

@@ -44,3 +44,46 @@ def test_launch_returns_no_folder_when_the_run_fails_early(tmp_path):
     assert folder is None
     assert "no variant 'missing_variant'" in (tmp_path / "out.log").read_text()
     assert sys.executable in run.command()
+
+
+def _params_items(command: list[str]) -> list[str]:
+    assert command.count("-params") == 1  # rl-zoo would keep only the last
+    items = command[command.index("-params") + 1 :]
+    return items[: next((i for i, item in enumerate(items) if item.startswith("-")), len(items))]
+
+
+def test_a_checkpointed_run_adds_its_checkpoint_callback_to_the_users_callbacks():
+    import ast
+
+    checkpoint = {
+        "sb3_hmp.common.checkpoints.CrashSafeCheckpoint": {
+            "save_freq": 1000,
+            "save_path": "logs/x/checkpoints/hmp_nc2_sb3_hmp-dmc-finger-spin-v0_seed3",
+        }
+    }
+    run = TrainRun("hmp_nc2", "sb3_hmp/dmc-finger-spin-v0", 3, Path("logs/x"), checkpoint_freq=1000)
+    assert run.checkpoint_folder == Path("logs/x/checkpoints/hmp_nc2_sb3_hmp-dmc-finger-spin-v0_seed3")
+    assert [ast.literal_eval(item[len("callback:") :]) for item in _params_items(run.command())] == [[checkpoint]]
+
+    own = {"rl_zoo3.callbacks.RawStatisticsCallback": {}}
+    for given, expected in ((own, [own, checkpoint]), ([own, "my.Callback"], [own, "my.Callback", checkpoint])):
+        extra = ("-params", "learning_starts:10", f"callback:{given!r}", "-P")
+        run = TrainRun("hmp_nc2", "sb3_hmp/dmc-finger-spin-v0", 3, Path("logs/x"), extra_args=extra, checkpoint_freq=1000)
+        command = run.command()
+        items = _params_items(command)
+        assert items[0] == "learning_starts:10" and len(items) == 2
+        assert ast.literal_eval(items[1][len("callback:") :]) == expected
+        assert command[-1] == "-P"
+    extra = ("-params", "learning_starts:10")
+    command = TrainRun("sac", "Pendulum-v1", 0, Path("logs/x"), extra_args=extra, checkpoint_freq=1000).command()
+    assert _params_items(command)[0] == "learning_starts:10"
+    sac_checkpoint = {"save_freq": 1000, "save_path": "logs/x/checkpoints/sac_Pendulum-v1_seed0"}
+    assert ast.literal_eval(_params_items(command)[1][len("callback:") :]) == [
+        {"sb3_hmp.common.checkpoints.CrashSafeCheckpoint": sac_checkpoint}
+    ]
+    assert "callback" not in " ".join(TrainRun("sac", "Pendulum-v1", 0, Path("logs/x")).command())
+
+
+def test_a_grid_refuses_a_checkpoint_frequency_below_one():
+    with pytest.raises(ValueError, match="checkpoint frequency must be a positive integer"):
+        make_grid(["sac"], ["Pendulum-v1"], [0], Path("logs"), checkpoint_freq=0)
