@@ -3,8 +3,11 @@ SB3's stdout tables (what a verbose rl-zoo run prints every few episodes) as one
 logger names (``train/selector_activation/0_gaussian``, ``rollout/selected_2_categorical``, ...), so that the
 selector, spread and trust-region statistics of a finished run can be kept beside its evaluations and plotted.
 
-Usage: python scripts/training_log.py logs/results-dmc/stdout/000_hmp_nkcd_...log -o training_log.csv [--keys K ...]
-    [--summary train/selector_activation rollout/selected --every 20000]
+Usage: python scripts/training_log.py logs/results-dmc/stdout/000_hmp_nkcd_...log [resume_....log ...] -o training_log.csv
+    [--keys K ...] [--summary train/selector_activation rollout/selected --every 20000]
+
+A run continued with ``python -m sb3_hmp.resume`` printed into more than one file: pass them in order. Each resume
+starts at its checkpoint's step, so the earlier files' tables after that step (work that was done again) are dropped.
 """
 
 import argparse
@@ -14,6 +17,8 @@ import sys
 from pathlib import Path
 
 ROW = re.compile(r"^\|\s*(\S[^|]*?)\s*\|\s*([^|]*?)\s*\|$")
+# What sb3_hmp.zoo.resume prints before it trains on.
+RESUMED_AT = re.compile(r"^Resuming .+? at (\d+) steps from ", flags=re.MULTILINE)
 
 
 def parse_tables(text: str) -> list[dict[str, float]]:
@@ -46,6 +51,23 @@ def parse_tables(text: str) -> list[dict[str, float]]:
     return [table for table in tables if "time/total_timesteps" in table]
 
 
+def join_resumed(texts: list[str]) -> list[dict[str, float]]:
+    """
+    :param texts: The output of a run, then of each of its resumes, in order.
+    :return: The tables of the run as it stands: each resume's tables replace those of the earlier outputs from its
+        checkpoint's step on.
+    :raises ValueError: If an output after the first is not a resume's.
+    """
+    tables = parse_tables(texts[0])
+    for number, text in enumerate(texts[1:], start=2):
+        resumed = RESUMED_AT.search(text)
+        if resumed is None:
+            raise ValueError(f"output {number} is not a resume's (no 'Resuming ... at N steps' line); pass the run's first.")
+        checkpoint = int(resumed.group(1))
+        tables = [table for table in tables if table["time/total_timesteps"] <= checkpoint] + parse_tables(text)
+    return tables
+
+
 def summary(tables: list[dict[str, float]], prefixes: list[str], every: int) -> str:
     """
     :return: A markdown table of the columns that start with one of ``prefixes``, at the first table at or after
@@ -69,17 +91,21 @@ def summary(tables: list[dict[str, float]], prefixes: list[str], every: int) -> 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("log", type=Path, help="a run's stdout")
+    parser.add_argument("logs", type=Path, nargs="+", help="a run's stdout, then those of its resumes")
     parser.add_argument("-o", "--output", type=Path, required=True, help="CSV to write")
     parser.add_argument("--keys", nargs="*", default=None, help="columns to keep (default: all)")
     parser.add_argument("--summary", nargs="*", default=None, help="print a markdown table of the keys with these prefixes")
     parser.add_argument("--every", type=int, default=10_000, help="env steps between the summary's rows")
     args = parser.parse_args(argv)
-    if not args.log.is_file():
-        parser.error(f"{args.log}: no such file. Pass the stdout of a run, e.g. logs/results-dmc/stdout/000_....log.")
-    tables = parse_tables(args.log.read_text())
+    for log in args.logs:
+        if not log.is_file():
+            parser.error(f"{log}: no such file. Pass the stdout of a run, e.g. logs/results-dmc/stdout/000_....log.")
+    try:
+        tables = join_resumed([log.read_text() for log in args.logs])
+    except ValueError as error:
+        parser.error(str(error))
     if not tables:
-        parser.error(f"{args.log} holds no SB3 logger tables (was the run verbose?).")
+        parser.error(f"{' '.join(map(str, args.logs))} holds no SB3 logger tables (was the run verbose?).")
     wanted = {key for table in tables for key in table} if args.keys is None else set(args.keys)
     columns = ["time/total_timesteps", *sorted(wanted - {"time/total_timesteps"})]
     args.output.parent.mkdir(parents=True, exist_ok=True)

@@ -75,3 +75,23 @@ def test_the_summary_takes_the_first_table_at_or_after_each_multiple():
         "| 10000 | 0.8 |  |",
         "| 21000 | 0.5 | 2 |",  # a's latest value, printed at 12000
     ]
+
+
+def test_a_resumed_runs_outputs_join_at_the_checkpoint(tmp_path):
+    def steps(at: int, loss: float) -> dict[str, object]:
+        return {"time/total_timesteps": at, "train/critic_loss": loss}
+
+    # The first process printed up to 12000 and died; the resume went on from its checkpoint at 8000.
+    first = tmp_path / "first.log"
+    first.write_text(sb3_output([steps(4000, 1.0), steps(8000, 2.0), steps(12000, 3.0)]))
+    resumed = tmp_path / "resume.log"
+    header = "Resuming logs/hmp/Pendulum-v1_1 at 8000 steps from logs/ckpt/checkpoint_000000008000, 2 evaluations so far\n"
+    resumed.write_text(header + sb3_output([steps(12000, 30.0), steps(16000, 40.0)]))
+    output = tmp_path / "out.csv"
+    assert training_log.main([str(first), str(resumed), "-o", str(output)]) == 0
+    rows = output.read_text().splitlines()
+    assert rows[1:] == ["4000.0,1.0", "8000.0,2.0", "12000.0,30.0", "16000.0,40.0"]
+    # Outputs in the wrong order: the second is not a resume's.
+    with pytest.raises(SystemExit):
+        training_log.main([str(resumed), str(first), "-o", str(tmp_path / "wrong.csv")])
+    assert not (tmp_path / "wrong.csv").exists()
