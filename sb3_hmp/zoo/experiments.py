@@ -126,6 +126,14 @@ def make_grid(
         raise ValueError("steps, eval frequency and eval episodes must be positive integers.")
     if checkpoint_freq is not None and checkpoint_freq < 1:
         raise ValueError(f"the checkpoint frequency must be a positive integer (env steps), got {checkpoint_freq}.")
+    if checkpoint_freq is not None:
+        try:
+            _add_callback(list(extra_args), {})
+        except (ValueError, SyntaxError) as error:
+            raise ValueError(
+                f"-params callback: with a checkpoint frequency, give your callbacks as a Python literal list, e.g. "
+                f"callback:\"[{{'my_module.MyCallback': {{'x': 1}}}}]\" ({error})."
+            ) from None
     return [
         TrainRun(algo, env_id, seed, log_folder, n_timesteps, eval_freq, eval_episodes, tuple(extra_args), checkpoint_freq)
         for env_id, algo, seed in itertools.product(env_ids, algos, seeds)

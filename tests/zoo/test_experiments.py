@@ -84,6 +84,9 @@ def test_a_checkpointed_run_adds_its_checkpoint_callback_to_the_users_callbacks(
     assert "callback" not in " ".join(TrainRun("sac", "Pendulum-v1", 0, Path("logs/x")).command())
 
 
-def test_a_grid_refuses_a_checkpoint_frequency_below_one():
+def test_a_grid_refuses_a_checkpoint_frequency_below_one_or_callbacks_it_cannot_join():
     with pytest.raises(ValueError, match="checkpoint frequency must be a positive integer"):
         make_grid(["sac"], ["Pendulum-v1"], [0], Path("logs"), checkpoint_freq=0)
+    with pytest.raises(ValueError, match="give your callbacks as a Python literal list"):
+        make_grid(["sac"], ["Pendulum-v1"], [0], Path("logs"), extra_args=("-params", "callback:make()"), checkpoint_freq=10)
+    assert make_grid(["sac"], ["Pendulum-v1"], [0], Path("logs"), extra_args=("-params", "callback:make()"))
