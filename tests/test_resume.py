@@ -5,6 +5,7 @@ and bad input is refused before any work.
 """
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +54,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     assert crashed.returncode != 0 and (base / "crashed.marker").exists(), crashed.stdout + crashed.stderr
     run_folder = base / "crashed" / "hmp_tiny" / f"{TASK}_1"
     assert not (run_folder / f"{TASK}.zip").exists()
+    # A copy of the stopped run, with its checkpoints, for the --checkpoints test below.
+    shutil.copytree(run_folder, base / "copy" / "run")
+    shutil.copytree(base / "crashed" / "checkpoints", base / "copy" / "checkpoints")
     before_resume = {
         "evaluations": np.load(run_folder / "evaluations.npz")["timesteps"].tolist(),
         "episodes": len(_monitor(run_folder)),
@@ -65,6 +69,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "uninterrupted": base / "uninterrupted" / "hmp_tiny" / f"{TASK}_1",
         "resumed": run_folder,
         "variants": variants,
+        "copy": base / "copy",
         "before_resume": before_resume,  # type: ignore[dict-item]
         "output": resume_log.read_text(),  # type: ignore[dict-item]
     }
@@ -134,3 +139,18 @@ def test_a_run_without_checkpoints_is_refused_with_the_fix(tmp_path):
         resume_run(tmp_path / "run", checkpoints=tmp_path / "empty")
     with pytest.raises(FileNotFoundError, match=r"has no \*/args\.yml"):
         resume_run(tmp_path)
+
+
+def test_a_copied_run_resumed_from_its_copied_checkpoints_saves_there_not_in_the_originals(runs):
+    # By then the original checkpoint folder holds the resumed run's final checkpoint, at 800 steps.
+    (original,) = list((runs["resumed"].parents[1] / "checkpoints").iterdir())
+    before = {path: path.stat().st_mtime_ns for path in original.rglob("*")}
+    copy = runs["copy"]
+    copied_checkpoints = copy / "checkpoints" / original.name
+    arguments = ["-m", "sb3_hmp.resume", str(copy / "run"), "--checkpoints", str(copied_checkpoints)]
+    result = run_python(arguments, runs["variants"])
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert {path: path.stat().st_mtime_ns for path in original.rglob("*")} == before
+    expected = [f"checkpoint_{SAVE_FREQ:012d}", f"checkpoint_{TOTAL:012d}"]
+    assert sorted(path.name for path in copied_checkpoints.iterdir()) == expected
+    assert HMP.load(copy / "run" / f"{TASK}.zip", device="cpu").num_timesteps == TOTAL

@@ -25,7 +25,13 @@ from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_hmp.common.checkpoints import CHECKPOINT_PREFIX, checkpoint_steps, latest_checkpoint, load_checkpoint
+from sb3_hmp.common.checkpoints import (
+    CHECKPOINT_PREFIX,
+    CrashSafeCheckpoint,
+    checkpoint_steps,
+    latest_checkpoint,
+    load_checkpoint,
+)
 from sb3_hmp.zoo.experiments import CHECKPOINT_CALLBACK
 from sb3_hmp.zoo.results import WALL_TIME_FILE
 
@@ -152,7 +158,8 @@ def resume_run(run_folder: str | os.PathLike[str], checkpoints: str | os.PathLik
     the training time without those pauses.
 
     :param run_folder: The run's folder, ``<log_folder>/<algo>/<env>_<id>``.
-    :param checkpoints: The checkpoint folder (default: the ``save_path`` of the run's ``CrashSafeCheckpoint``).
+    :param checkpoints: The checkpoint folder (default: the ``save_path`` of the run's ``CrashSafeCheckpoint``); the
+        resumed run saves its checkpoints there too, so a copied run folder does not write into the original's.
     :return: The checkpoint that was resumed.
     :raises FileNotFoundError: If the run folder or a checkpoint is missing.
     :raises ValueError: If the checkpoint is already at the run's ``n_timesteps``.
@@ -204,6 +211,8 @@ def resume_run(run_folder: str | os.PathLike[str], checkpoints: str | os.PathLik
     for callback in manager.callbacks:
         # Env steps per env so far: evaluations and saves stay on the grid of the uninterrupted run.
         callback.n_calls = model.num_timesteps // model.n_envs
+        if isinstance(callback, CrashSafeCheckpoint):
+            callback.save_path = checkpoint.parent
         if isinstance(callback, EvalCallback):
             kept = _restore_evaluations(callback, run_folder, model.num_timesteps)
             print(f"Resuming {run_folder} at {model.num_timesteps} steps from {checkpoint}, {kept} evaluations so far")
