@@ -14,7 +14,7 @@ import pytest
 import torch as th
 
 from sb3_hmp import HMP
-from tests.zoo_runs import TASK, run_python, tiny_variants_file
+from tests.zoo_runs import REPO, TASK, run_python, tiny_variants_file
 
 EPISODE = 200  # Pendulum-v1's time limit
 SAVE_FREQ = 2 * EPISODE
@@ -139,6 +139,24 @@ def test_a_run_without_checkpoints_is_refused_with_the_fix(tmp_path):
         resume_run(tmp_path / "run", checkpoints=tmp_path / "empty")
     with pytest.raises(FileNotFoundError, match=r"has no \*/args\.yml"):
         resume_run(tmp_path)
+
+
+def test_a_run_whose_config_was_edited_since_it_started_is_refused_and_left_as_it_was(runs, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(runs["copy"], copy)
+    # As if zoo_configs/hmp.yml had been edited after the run started: the run's -conf now names an edited copy.
+    edited = tmp_path / "hmp.yml"
+    original = (REPO / "zoo_configs" / "hmp.yml").read_text()
+    edited.write_text(original.replace("learning_rate: !!float 1e-3", "learning_rate: !!float 5e-4", 1))
+    assert edited.read_text() != original
+    (args_file,) = (copy / "run").glob("*/args.yml")
+    args_file.write_text(args_file.read_text().replace("zoo_configs/hmp.yml", str(edited)))
+    before = {path: path.stat().st_mtime_ns for path in copy.rglob("*")}
+    arguments = ["-m", "sb3_hmp.resume", str(copy / "run"), "--checkpoints", str(next((copy / "checkpoints").iterdir()))]
+    result = run_python(arguments, runs["variants"])
+    assert result.returncode != 0
+    assert "no longer gives the run's config.yml: ['learning_rate'] differ" in result.stderr
+    assert {path: path.stat().st_mtime_ns for path in copy.rglob("*")} == before
 
 
 def test_a_copied_run_resumed_from_its_copied_checkpoints_saves_there_not_in_the_originals(runs):

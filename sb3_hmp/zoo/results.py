@@ -72,7 +72,8 @@ def _constructor_defaults(algo: str) -> dict:
     return {parameter.name: parameter.default for parameter in parameters if parameter.default is not inspect.Parameter.empty}
 
 
-def _read_zoo_file(run_folder: Path, name: str) -> dict:
+def read_zoo_file(run_folder: Path, name: str) -> dict:
+    """:return: The run's ``<env>/<name>`` (``args.yml`` or ``config.yml``) as a dict, empty if it has none."""
     files = sorted(run_folder.glob(f"*/{name}"))
     if not files:
         return {}
@@ -108,12 +109,12 @@ def read_run(run_folder: Path) -> RunRecord | None:
         timesteps, results = data["timesteps"], data["results"]
     if len(timesteps) == 0:
         return None
-    args = _read_zoo_file(run_folder, "args.yml")
+    args = read_zoo_file(run_folder, "args.yml")
     env_id = str(args.get("env", run_folder.name.rsplit("_", 1)[0]))
     seed = int(args.get("seed", -1))
     mean_returns = results.mean(axis=1)
     wall_time_s = _wall_time(run_folder, env_id)
-    hyperparams = _read_zoo_file(run_folder, "config.yml")
+    hyperparams = read_zoo_file(run_folder, "config.yml")
     return RunRecord(run_folder.parent.name, env_id, seed, run_folder, timesteps, mean_returns, wall_time_s, hyperparams)
 
 

@@ -33,7 +33,7 @@ from sb3_hmp.common.checkpoints import (
     load_checkpoint,
 )
 from sb3_hmp.zoo.experiments import CHECKPOINT_CALLBACK
-from sb3_hmp.zoo.results import WALL_TIME_FILE
+from sb3_hmp.zoo.results import WALL_TIME_FILE, read_zoo_file
 
 RESUMES_FILE = "resumes.json"
 
@@ -48,15 +48,11 @@ def _zoo_file(run_folder: Path, name: str) -> Path:
     return files[0]
 
 
-def _read_yaml(path: Path) -> Any:
-    with path.open() as file:
-        # rl-zoo writes an OrderedDict (a Python tag) and reads it back the same way in enjoy.
-        return yaml.load(file, Loader=yaml.UnsafeLoader)
-
-
 def saved_arguments(run_folder: str | os.PathLike[str]) -> argparse.Namespace:
     """:return: The rl-zoo command-line arguments the run was started with (its ``args.yml``)."""
-    return argparse.Namespace(**dict(_read_yaml(_zoo_file(Path(run_folder), "args.yml"))))
+    run_folder = Path(run_folder)
+    _zoo_file(run_folder, "args.yml")  # a clear error when it is missing
+    return argparse.Namespace(**read_zoo_file(run_folder, "args.yml"))
 
 
 def checkpoint_folder_of(hyperparams: dict[str, Any]) -> Path | None:
@@ -167,7 +163,8 @@ def resume_run(run_folder: str | os.PathLike[str], checkpoints: str | os.PathLik
     run_folder = Path(run_folder)
     args_file = _zoo_file(run_folder, "args.yml")
     args = saved_arguments(run_folder)
-    saved_hyperparams = dict(_read_yaml(_zoo_file(run_folder, "config.yml")) or {})
+    _zoo_file(run_folder, "config.yml")
+    saved_hyperparams = read_zoo_file(run_folder, "config.yml")
     folder = Path(checkpoints) if checkpoints is not None else checkpoint_folder_of(saved_hyperparams)
     if folder is None:
         raise FileNotFoundError(
@@ -186,7 +183,16 @@ def resume_run(run_folder: str | os.PathLike[str], checkpoints: str | os.PathLik
             f"resume: --algo {args.algo} is not a registered off-policy algorithm, the only kind with checkpoints here."
         )
     manager = _experiment_manager(args, run_folder)
-    hyperparams, _ = manager.read_hyperparameters()
+    hyperparams, current = manager.read_hyperparameters()
+    # rl-zoo reads the -conf file again, which may have been edited since the run started; the run's own config.yml
+    # (written the same way, so compared after the same YAML round trip) is what it trained with.
+    current = dict(yaml.load(yaml.dump(current), Loader=yaml.UnsafeLoader))
+    changed = sorted(key for key in {*current, *saved_hyperparams} if current.get(key) != saved_hyperparams.get(key))
+    if changed:
+        raise ValueError(
+            f"resume: {args.conf_file} (with the run's -params and variant) no longer gives the run's config.yml: "
+            f"{changed} differ. Restore the config the run started with, or start a new run."
+        )
     _, manager.env_wrapper, manager.callbacks, manager.vec_env_wrapper = manager._preprocess_hyperparams(hyperparams)
     if steps >= manager.n_timesteps:
         raise ValueError(f"resume: {checkpoint} is at {steps} steps, already the run's n_timesteps ({manager.n_timesteps}).")
@@ -243,7 +249,7 @@ def unfinished_runs(log_folder: str | os.PathLike[str]) -> list[Path]:
         env_name = str(saved_arguments(run_folder).env).replace("/", "-")
         if (run_folder / f"{env_name}.zip").is_file():
             continue
-        folder = checkpoint_folder_of(dict(_read_yaml(_zoo_file(run_folder, "config.yml")) or {}))
+        folder = checkpoint_folder_of(read_zoo_file(run_folder, "config.yml"))
         if folder is not None and latest_checkpoint(folder) is not None:
             found.append(run_folder)
     return found
