@@ -17,11 +17,14 @@ TASKS ?=
 	bench-update bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
 	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-resume results-table plots
 
-# The CPU build of torch is installed first, so the torch range in setup.cfg adds nothing (a CUDA build is several GB).
+# torch is installed first, so the torch range in setup.cfg adds nothing. On this project's CI machines pip finds a
+# local CPU wheel of 2.13.0; elsewhere plain PyPI gives a CUDA build of several GB, and
+# TORCH_PIP_ARGS="--index-url https://download.pytorch.org/whl/cpu" asks for the CPU one.
+TORCH_PIP_ARGS ?=
 install:
 	python3 -m venv .venv
 	.venv/bin/pip install --upgrade pip
-	.venv/bin/pip install "torch==2.13.0"
+	.venv/bin/pip install "torch==2.13.0" $(TORCH_PIP_ARGS)
 	.venv/bin/pip install -e ".[all,tests]"
 
 pytest:

@@ -21,7 +21,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_hmp import HMP
 
 # Settings of zoo_configs/hmp.yml for Pendulum-v1 (faster than the class defaults on this small task).
-PENDULUM_SETTINGS = dict(learning_rate=1e-3, target_update_interval=25, learning_starts=1000)
+PENDULUM_SETTINGS = dict(learning_rate=1e-3, gradient_steps=1, target_update_interval=25, learning_starts=1000)
 
 
 def main() -> None:

@@ -47,6 +47,8 @@ def test_success_rate_rises_on_fetch_reach_dense():
         batch_size=16,
         sequence_length=5,
         n_action_samples=10,
+        # The cadence the README's figures were measured at (the class default is 2).
+        gradient_steps=1,
         buffer_size=50_000,
         seed=SEED,
         policy_kwargs=dict(net_arch=[64, 64]),

@@ -26,6 +26,8 @@ def test_continuous_identity_reaches_sb3s_reward_threshold():
             batch_size=16,
             sequence_length=5,
             n_action_samples=10,
+            # The cadence the figures above were measured at (the class default is 2).
+            gradient_steps=1,
             policy_kwargs=dict(net_arch=[64, 64]),
         )
         model.learn(STEPS)
