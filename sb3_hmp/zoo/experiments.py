@@ -134,10 +134,31 @@ def make_grid(
                 f"-params callback: with a checkpoint frequency, give your callbacks as a Python literal list, e.g. "
                 f"callback:\"[{{'my_module.MyCallback': {{'x': 1}}}}]\" ({error})."
             ) from None
-    return [
+    runs = [
         TrainRun(algo, env_id, seed, log_folder, n_timesteps, eval_freq, eval_episodes, tuple(extra_args), checkpoint_freq)
         for env_id, algo, seed in itertools.product(env_ids, algos, seeds)
     ]
+    if checkpoint_freq is not None:
+        _check_checkpoint_folders_are_free(runs)
+    return runs
+
+
+def _check_checkpoint_folders_are_free(runs: list[TrainRun]) -> None:
+    """
+    Refuse a checkpointed grid whose runs would share a checkpoint folder, with each other or with an earlier run of the
+    log folder: a resume would then continue the wrong run. (rl-zoo names a run's folder only once it starts, so the
+    checkpoint folder is named by algorithm, task and seed.)
+    """
+    folders = [run.checkpoint_folder for run in runs]
+    repeated = sorted({str(folder) for folder in folders if folders.count(folder) > 1})
+    if repeated:
+        raise ValueError(f"--seeds, --algos or --tasks repeat a run, so its runs would share checkpoints in {repeated}.")
+    for folder in folders:
+        if folder.is_dir() and any(folder.iterdir()):
+            raise ValueError(
+                f"{folder} already holds an earlier run's checkpoints. Continue that run with --resume, or start this one "
+                f"in another log folder (-f), or delete {folder}."
+            )
 
 
 def run_environment() -> dict[str, str]:

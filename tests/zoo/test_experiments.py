@@ -90,3 +90,18 @@ def test_a_grid_refuses_a_checkpoint_frequency_below_one_or_callbacks_it_cannot_
     with pytest.raises(ValueError, match="give your callbacks as a Python literal list"):
         make_grid(["sac"], ["Pendulum-v1"], [0], Path("logs"), extra_args=("-params", "callback:make()"), checkpoint_freq=10)
     assert make_grid(["sac"], ["Pendulum-v1"], [0], Path("logs"), extra_args=("-params", "callback:make()"))
+
+
+def test_a_checkpointed_grid_refuses_runs_that_would_share_a_checkpoint_folder(tmp_path):
+    with pytest.raises(ValueError, match="repeat a run"):
+        make_grid(["sac"], ["Pendulum-v1"], [0, 0], tmp_path, checkpoint_freq=10)
+    assert len(make_grid(["sac"], ["Pendulum-v1"], [0, 0], tmp_path)) == 2  # without checkpoints nothing is shared
+
+    earlier = make_grid(["sac"], ["Pendulum-v1"], [0, 1], tmp_path, checkpoint_freq=10)
+    earlier[1].checkpoint_folder.mkdir(parents=True)
+    assert make_grid(["sac"], ["Pendulum-v1"], [0, 1], tmp_path, checkpoint_freq=10)  # an empty folder holds no run
+    (earlier[1].checkpoint_folder / "checkpoint_000000000010").mkdir()
+    with pytest.raises(ValueError, match=r"Pendulum-v1_seed1 already holds an earlier run's checkpoints. Continue that run"):
+        make_grid(["sac"], ["Pendulum-v1"], [0, 1], tmp_path, checkpoint_freq=10)
+    assert make_grid(["sac"], ["Pendulum-v1"], [0], tmp_path, checkpoint_freq=10)
+    assert make_grid(["sac"], ["Pendulum-v1"], [0, 1], tmp_path / "other", checkpoint_freq=10)
