@@ -54,15 +54,17 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
 
 def group_runs(records: list[RunRecord]) -> dict[str, dict[str, list[RunRecord]]]:
     """
-    :return: Runs by task, then by algorithm; an algorithm that ran at more than one cadence on a task gets one group
-        per cadence, ``<algo> x<gradient steps per env step>``, so that runs of different settings are not averaged.
+    :return: Runs by task, then by algorithm; an algorithm that ran at more than one cadence gets one group per
+        cadence, ``<algo> x<gradient steps per env step>``, so that runs of different settings are not averaged. The
+        suffix is given on every task once the algorithm ran at two cadences on any, so that each label names the same
+        setting on every task and the aggregate over tasks can take it.
     """
-    cadences: dict[tuple[str, str], set[float]] = defaultdict(set)
+    cadences: dict[str, set[float]] = defaultdict(set)
     for record in records:
-        cadences[record.env_id, record.algo].add(record.updates_per_env_step)
+        cadences[record.algo].add(record.updates_per_env_step)
     grouped: dict[str, dict[str, list[RunRecord]]] = defaultdict(lambda: defaultdict(list))
     for record in records:
-        several = len(cadences[record.env_id, record.algo]) > 1
+        several = len(cadences[record.algo]) > 1
         label = f"{record.algo} x{record.updates_per_env_step:g}" if several else record.algo
         grouped[record.env_id][label].append(record)
     return grouped
@@ -100,12 +102,13 @@ def plot_learning_curves(grouped: dict[str, dict[str, list[RunRecord]]], path: P
 
 def normalized_final_scores(grouped: dict[str, dict[str, list[RunRecord]]]) -> tuple[dict[str, np.ndarray], list[str]]:
     """
-    :return: Normalized final scores [n_seeds, n_tasks] per algorithm, over the tasks every algorithm ran, with as
-        many seeds as the algorithm with the fewest has; and those tasks.
+    :return: Normalized final scores [n_seeds, n_tasks] per algorithm that ran every task, with as many seeds as the
+        one with the fewest has; and the tasks. An algorithm (or cadence) run on only some tasks is left out rather than
+        the tasks, so that a run added on one task does not shrink the aggregate of the others.
     """
-    algos = sorted({algo for by_algo in grouped.values() for algo in by_algo})
-    tasks = sorted(task for task, by_algo in grouped.items() if all(algo in by_algo for algo in algos))
-    if not tasks:
+    tasks = sorted(grouped)
+    algos = sorted({algo for by_algo in grouped.values() for algo in by_algo if all(algo in grouped[task] for task in tasks)})
+    if not algos:
         return {}, []
     n_seeds = min(len(grouped[task][algo]) for task in tasks for algo in algos)
     scores = {algo: np.zeros((n_seeds, len(tasks))) for algo in algos}
@@ -242,6 +245,9 @@ def results_markdown(
             ]
         )
         text += f"\n## Aggregate IQM of normalized final scores\n\nNormalization (low, high): {normalization}.\n\n"
+        left_out = sorted({algo for by_algo in grouped.values() for algo in by_algo} - set(points))
+        if left_out:
+            text += f"Left out, not run on every task: {', '.join(left_out)}.\n\n"
         text += markdown_table(aggregate, "{:.3f}")
     return text
 

@@ -76,9 +76,20 @@ def test_runs_of_one_algorithm_at_two_cadences_are_drawn_apart():
         record("hmp_nkcd", "task-a", 0, 1),
         record("hmp_nkcd", "task-a", 1, 2),
         record("hmp_nkcd", "task-a", 2, 2),
-        record("hmp_nkcd", "task-b", 0, 2),  # one cadence on this task: the plain name
+        record("hmp_nkcd", "task-b", 0, 2),  # one cadence on this task, but two on task-a: the same label as there
         record("sac", "task-a", 0, 1),
+        record("sac", "task-b", 0, 1),  # one cadence everywhere: the plain name
     ]
     grouped = plot_results.group_runs(records)
     seeds = {task: {label: [run.seed for run in runs] for label, runs in groups.items()} for task, groups in grouped.items()}
-    assert seeds == {"task-a": {"hmp_nkcd x1": [0], "hmp_nkcd x2": [1, 2], "sac": [0]}, "task-b": {"hmp_nkcd": [0]}}
+    assert seeds == {
+        "task-a": {"hmp_nkcd x1": [0], "hmp_nkcd x2": [1, 2], "sac": [0]},
+        "task-b": {"hmp_nkcd x2": [0], "sac": [0]},
+    }
+    scores, tasks = plot_results.normalized_final_scores(grouped)
+    assert tasks == ["task-a", "task-b"]
+    assert set(scores) == {"hmp_nkcd x2", "sac"}  # only the labels found on both tasks enter the aggregate
+    text = plot_results.results_markdown(
+        grouped, {"hmp_nkcd x2": 0.5, "sac": 0.4}, {"hmp_nkcd x2": (0.4, 0.6), "sac": (0.3, 0.5)}, tasks
+    )
+    assert "Left out, not run on every task: hmp_nkcd x1." in text
