@@ -76,17 +76,26 @@ def aligned_curves(runs: list[RunRecord]) -> tuple[np.ndarray, np.ndarray]:
     return runs[0].timesteps[:length], np.stack([run.mean_returns[:length] for run in runs])
 
 
+def curve_colors(grouped: dict[str, dict[str, list[RunRecord]]]) -> dict[str, str]:
+    """:return: One colour per label over all tasks, so that a learner has the same colour in every panel."""
+    labels = sorted({algo for by_algo in grouped.values() for algo in by_algo})
+    palette = plt.get_cmap("tab10" if len(labels) <= 10 else "tab20")
+    return {label: matplotlib.colors.to_hex(palette(index % palette.N)) for index, label in enumerate(labels)}
+
+
 def plot_learning_curves(grouped: dict[str, dict[str, list[RunRecord]]], path: Path) -> None:
     tasks = sorted(grouped)
     columns = min(3, len(tasks))
     rows = int(np.ceil(len(tasks) / columns))
     figure, axes = plt.subplots(rows, columns, figsize=(5 * columns, 3.6 * rows), squeeze=False)
+    colors = curve_colors(grouped)
     for axis, task in zip(axes.flat, tasks, strict=False):
         for algo, runs in sorted(grouped[task].items()):
             steps, returns = aligned_curves(runs)
             mean, std = returns.mean(axis=0), returns.std(axis=0)
-            axis.plot(steps, mean, marker="o" if len(steps) < 3 else None, label=f"{algo} ({len(runs)})")
-            axis.fill_between(steps, mean - std, mean + std, alpha=0.25)
+            marker = "o" if len(steps) < 3 else None
+            axis.plot(steps, mean, marker=marker, color=colors[algo], label=f"{algo} ({len(runs)})")
+            axis.fill_between(steps, mean - std, mean + std, color=colors[algo], alpha=0.25)
         axis.set_title(task.removeprefix("sb3_hmp/"))
         axis.set_xlabel("env steps")
         axis.set_ylabel("evaluation return")

@@ -93,3 +93,5 @@ def test_runs_of_one_algorithm_at_two_cadences_are_drawn_apart():
         grouped, {"hmp_nkcd x2": 0.5, "sac": 0.4}, {"hmp_nkcd x2": (0.4, 0.6), "sac": (0.3, 0.5)}, tasks
     )
     assert "Left out, not run on every task: hmp_nkcd x1." in text
+    colors = plot_results.curve_colors(grouped)
+    assert sorted(colors) == ["hmp_nkcd x1", "hmp_nkcd x2", "sac"] and len(set(colors.values())) == 3
