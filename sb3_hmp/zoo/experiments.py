@@ -156,8 +156,8 @@ def _check_checkpoint_folders_are_free(runs: list[TrainRun]) -> None:
     for folder in folders:
         if folder.is_dir() and any(folder.iterdir()):
             raise ValueError(
-                f"{folder} already holds an earlier run's checkpoints. Continue that run with --resume, or start this one "
-                f"in another log folder (-f), or delete {folder}."
+                f"{folder} already holds an earlier run's checkpoints. If that run stopped, continue it with --resume; "
+                f"otherwise start this one in another log folder (-f), or delete {folder}."
             )
 
 

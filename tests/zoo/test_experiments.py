@@ -101,7 +101,10 @@ def test_a_checkpointed_grid_refuses_runs_that_would_share_a_checkpoint_folder(t
     earlier[1].checkpoint_folder.mkdir(parents=True)
     assert make_grid(["sac"], ["Pendulum-v1"], [0, 1], tmp_path, checkpoint_freq=10)  # an empty folder holds no run
     (earlier[1].checkpoint_folder / "checkpoint_000000000010").mkdir()
-    with pytest.raises(ValueError, match=r"Pendulum-v1_seed1 already holds an earlier run's checkpoints. Continue that run"):
+    with pytest.raises(
+        ValueError,
+        match=r"Pendulum-v1_seed1 already holds an earlier run's checkpoints. If that run stopped, continue it with --resume",
+    ):
         make_grid(["sac"], ["Pendulum-v1"], [0, 1], tmp_path, checkpoint_freq=10)
     assert make_grid(["sac"], ["Pendulum-v1"], [0], tmp_path, checkpoint_freq=10)
     assert make_grid(["sac"], ["Pendulum-v1"], [0, 1], tmp_path / "other", checkpoint_freq=10)
