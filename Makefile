@@ -27,8 +27,11 @@ install:
 	.venv/bin/pip install "torch==2.13.0" $(TORCH_PIP_ARGS)
 	.venv/bin/pip install -e ".[all,tests]"
 
+# The default suite on TEST_WORKERS pytest-xdist workers, one core each (CI has 2 cores); TEST_WORKERS=0 runs it in
+# one process. Each test module stays on one worker (tests/conftest.py); the slowest tests are listed at the end.
+TEST_WORKERS ?= 2
 pytest:
-	$(PYTHON) -m pytest -x -q --timeout=900 tests/
+	$(PYTHON) -m pytest -x -q --timeout=900 -n $(TEST_WORKERS) --dist loadgroup --durations=15 tests/
 
 test: install pytest
 
