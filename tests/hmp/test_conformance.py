@@ -33,7 +33,10 @@ from sb3_hmp.hmp.policies import MlpPolicy
 from tests.hmp.toy_envs import GoalReachEnv, ImageEnv, TinyCNN
 
 COMPONENTS = [{"type": family, "net_arch": [16]} for family in ("gaussian", "kumaraswamy", "categorical", "discrete_gaussian")]
-TINY = dict(learning_starts=50, batch_size=4, sequence_length=4, n_action_samples=4, buffer_size=2000, seed=0)
+# One gradient step per env step (the class default takes two): these tests check behaviour, not learning.
+TINY = dict(
+    learning_starts=50, batch_size=4, sequence_length=4, n_action_samples=4, buffer_size=2000, gradient_steps=1, seed=0
+)
 
 
 def tiny_hmp(env="Pendulum-v1", **kwargs) -> HMP:

@@ -13,7 +13,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_hmp import HMP
 
-TINY = dict(learning_starts=50, batch_size=4, sequence_length=4, n_action_samples=4, buffer_size=2000)
+# One gradient step per env step (the class default takes two): these tests check behaviour, not learning.
+TINY = dict(learning_starts=50, batch_size=4, sequence_length=4, n_action_samples=4, buffer_size=2000, gradient_steps=1)
 TINY_POLICY = dict(selector_net_arch=[8], critic_net_arch=[16])
 
 
@@ -171,7 +172,7 @@ def test_stdout_table_prints_every_per_component_key_in_full(capsys, components)
     # and .../std did): rl-zoo's default verbose=1 then stopped at the first log dump.
     model = tiny_hmp(components=components, verbose=1)
     model.set_logger(configure(None, ["stdout"]))
-    model.learn(300, log_interval=1)
+    model.learn(200, log_interval=1)  # the table is dumped at the end of the first episode (200 steps)
     table = capsys.readouterr().out
     keys = [key for group in model._log_keys.values() for key in group]
     assert any(len(key) > 36 for key in keys)
