@@ -39,8 +39,13 @@ def zoo_environment(variants_file: Path) -> dict[str, str]:
     return {**os.environ, **single_thread, "MUJOCO_GL": "egl", "SB3_HMP_VARIANTS": str(variants_file)}
 
 
-def run_python(arguments: list[str], variants_file: Path, timeout: float = 240) -> subprocess.CompletedProcess:
-    """Run ``python <arguments>`` in the repository root (configs are relative to it) and capture its output."""
+def run_python(arguments: list[str], variants_file: Path, timeout: float = 600) -> subprocess.CompletedProcess:
+    """
+    Run ``python <arguments>`` in the repository root (configs are relative to it) and capture its output.
+
+    :param timeout: A guard against a hung run, not a speed test: under CI the suite shares its two cores with the HOOF
+        smoke, and a run of a few seconds alone can take minutes there.
+    """
     return subprocess.run(
         [sys.executable, *arguments],
         cwd=REPO,

@@ -14,7 +14,7 @@ def test_local_sweep_runs_each_trial_through_rl_zoo_and_gathers_one_table(tmp_pa
             *("--eval-freq", "200", "--eval-episodes", "1", "--num-cpus", "2", "-f", str(logs)),
         ],
         tiny_variants_file(tmp_path),
-        timeout=300,
+        timeout=800,  # Ray's local start alone took almost 4 min beside the HOOF smoke and the other worker
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "[1/2" in result.stdout and "[2/2" in result.stdout
