@@ -440,11 +440,6 @@ class HMP(OffPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self._record_statistics(statistics)
 
-    def _copy_to_targets(self) -> None:
-        """Hard copies of the actor and the critic, with the running statistics of any batch norm layers."""
-        self._copy_to_target(self.actor, self.actor_target)
-        self._copy_to_target(self.critic, self.critic_target)
-
     @staticmethod
     def _copy_to_target(online: th.nn.Module, target: th.nn.Module) -> None:
         """Hard copy of one network into its target, with the running statistics of any batch norm layers."""
@@ -568,7 +563,8 @@ class HMP(OffPolicyAlgorithm):
         critic_loss.backward()
         critic_grad_norm = th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
         check_finite_tensor("critic gradient norm", critic_grad_norm, self._n_updates)
-        self.critic.optimizer.step()
+        # The critic steps with the others below, once every loss has passed its checks: the policy's losses use the
+        # target critic only, so the order does not change the maths, and an error leaves every parameter as it was.
 
         # E-step (eqs. 2-5): sample weights and the temperature dual.
         check_duals(self.duals, self.multiplier_names, self._n_updates)
@@ -608,6 +604,7 @@ class HMP(OffPolicyAlgorithm):
         actor_grad_norm = th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
         check_finite_tensor("policy gradient norm", actor_grad_norm, self._n_updates)
         check_finite_tensor("dual gradient", self.duals.gradient(), self._n_updates)
+        self.critic.optimizer.step()
         self.actor.optimizer.step()
         self.dual_optimizer.step()
         self.duals.project_()

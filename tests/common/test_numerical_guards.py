@@ -109,21 +109,22 @@ def _set_nan(tensor: th.Tensor) -> None:
             r"critic loss is 1 NaN at gradient step 0 \(non-finite inputs: Q\(s, a\)\)",
             ("actor", "critic", "duals"),
         ),
-        # A NaN in a component head of the online actor: the critic step is fine, the M-step is not.
+        # A NaN in a component head of the online actor: the critic's loss is fine, the M-step's is not, and the
+        # critic must not have stepped either.
         (
             lambda m: _set_nan(_first_component_weight(m)),
             r"policy loss is 1 NaN at gradient step 0 \(non-finite inputs: log-likelihood, KL\)",
-            ("actor", "duals"),
+            ("actor", "critic", "duals"),
         ),
         (
             lambda m: _set_nan(m.duals.log_temperature),
             r"dual variable\(s\) temperature=nan at gradient step 0",
-            ("actor", "duals"),
+            ("actor", "critic", "duals"),
         ),
         (
             lambda m: _set_nan(m.duals.log_multipliers),
             r"dual variable\(s\) lambda\[selector\]=nan",
-            ("actor", "duals"),
+            ("actor", "critic", "duals"),
         ),
     ],
     ids=["critic-loss", "policy-loss", "temperature", "multiplier"],
