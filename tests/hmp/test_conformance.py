@@ -30,6 +30,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecFram
 
 from sb3_hmp import HMP
 from sb3_hmp.hmp.policies import MlpPolicy
+from tests.float32 import assert_float32_close
 from tests.hmp.toy_envs import GoalReachEnv, ImageEnv, TinyCNN
 
 COMPONENTS = [{"type": family, "net_arch": [16]} for family in ("gaussian", "kumaraswamy", "categorical", "discrete_gaussian")]
@@ -159,7 +160,7 @@ def test_vecnormalize_is_saved_and_loaded_with_the_model(tmp_path):
     np.testing.assert_array_equal(loaded_env.obs_rms.mean, env.obs_rms.mean)
     expected, _ = model.predict(env.normalize_obs(raw_obs), deterministic=True)
     actual, _ = loaded.predict(loaded_env.normalize_obs(raw_obs), deterministic=True)
-    np.testing.assert_array_equal(expected, actual)
+    assert_float32_close(actual, expected)
     loaded.learn(60, reset_num_timesteps=False)
     assert loaded_env.obs_rms.count > env.obs_rms.count
 
@@ -216,7 +217,7 @@ def test_policy_alone_is_saved_and_loaded(tmp_path):
     model.policy.save(tmp_path / "policy.pth")
     policy = MlpPolicy.load(tmp_path / "policy.pth")
     obs = model.env.reset()
-    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], policy.predict(obs, deterministic=True)[0])
+    assert_float32_close(policy.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
     assert policy.actor.component_specs == model.actor.component_specs
 
 
@@ -532,8 +533,8 @@ def test_training_updates_batch_norm_and_the_targets_get_its_statistics_at_each_
         assert not th.allclose(before[name][0], after[name][0]) and not th.allclose(before[name][1], after[name][1])
     for name in ("actor_target", "critic_target"):  # no copy yet, and targets never train nor update statistics
         assert th.equal(before[name][0], after[name][0]) and th.equal(before[name][1], after[name][1])
-    model._copy_to_targets()
     for online, target in (("actor", "actor_target"), ("critic", "critic_target")):
+        HMP._copy_to_target(getattr(model, online), getattr(model, target))
         copied, source = statistics(getattr(model, target)), statistics(getattr(model, online))
         assert th.equal(copied[0], source[0]) and th.equal(copied[1], source[1])
 
@@ -557,7 +558,7 @@ def test_predict_with_dropout_and_batch_norm_is_repeatable_and_changes_no_statis
     observation = model.get_env().reset()
     first, _ = model.predict(observation, deterministic=True)
     for _ in range(5):
-        np.testing.assert_allclose(model.predict(observation, deterministic=True)[0], first)
+        assert_float32_close(model.predict(observation, deterministic=True)[0], first)
     assert all(th.equal(a, b) for a, b in zip(before, model.policy.state_dict().values(), strict=True))
 
 

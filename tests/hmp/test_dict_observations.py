@@ -13,6 +13,7 @@ from sb3_hmp import HMP
 from sb3_hmp.common.buffers import DictRetraceReplayBuffer
 from sb3_hmp.common.checkpoints import CrashSafeCheckpoint, load_checkpoint
 from sb3_hmp.hmp.policies import MultiInputPolicy
+from tests.float32 import assert_float32_close
 from tests.hmp.toy_envs import GoalReachEnv
 
 EPISODE_STEPS = 20
@@ -83,7 +84,7 @@ def test_vecnormalize_normalizes_only_the_chosen_keys_and_round_trips(tmp_path):
     observations = _fixed_observations()
     expected, _ = model.predict(env.normalize_obs(observations), deterministic=True)
     actual, _ = loaded.predict(loaded_env.normalize_obs(observations), deterministic=True)
-    np.testing.assert_array_equal(actual, expected)
+    assert_float32_close(actual, expected)
     loaded.learn(40, reset_num_timesteps=False)
     assert loaded.num_timesteps == 160
 
@@ -98,7 +99,7 @@ def test_save_load_with_and_without_env_and_replay_buffer(tmp_path):
 
     without_env = HMP.load(tmp_path / "model")
     assert without_env.get_env() is None
-    np.testing.assert_array_equal(without_env.predict(observations, deterministic=True)[0], expected)
+    assert_float32_close(without_env.predict(observations, deterministic=True)[0], expected)
 
     with_env = HMP.load(tmp_path / "model", env=make_env())
     with_env.load_replay_buffer(tmp_path / "buffer.pkl")

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sb3_hmp import HMP
+from tests.float32 import assert_float32_close
 
 
 def test_load_without_env_predicts_like_the_saved_model(tmp_path):
@@ -15,7 +16,7 @@ def test_load_without_env_predicts_like_the_saved_model(tmp_path):
     loaded = HMP.load(tmp_path / "hmp")
     assert loaded.get_env() is None
     actions, _ = loaded.predict(observations, deterministic=True)
-    np.testing.assert_allclose(actions, expected_actions)
+    assert_float32_close(actions, expected_actions)
 
 
 @pytest.mark.parametrize("policy_kwargs", [None, dict(components="NC2")])

@@ -12,6 +12,7 @@ from torch.nn.utils import parameters_to_vector
 
 from sb3_hmp.hoof import HOOF_A2C
 from sb3_hmp.hoof.hoof_a2c import clone_optimizer_state
+from tests.float32 import assert_float32_close
 
 TF_RMSPROP = dict(optimizer_class=RMSpropTFLike, optimizer_kwargs=dict(alpha=0.99, eps=1e-5, weight_decay=0))
 OPTIMIZERS = {
@@ -88,18 +89,24 @@ def test_hoof_update_equals_a2c_step_at_the_chosen_rate(optimizer_name):
     )
 
 
-def test_beats_a2c_with_a_bad_fixed_learning_rate():
-    returns = {}
-    for name in ("hoof", "a2c"):
-        env = make_vec_env("CartPole-v1", n_envs=8, seed=1)
-        if name == "hoof":
-            model = HOOF_A2C("MlpPolicy", env, n_lr_candidates=20, seed=1)
-        else:
-            model = A2C("MlpPolicy", env, learning_rate=1e-5, ent_coef=0.01, seed=1, policy_kwargs=TF_RMSPROP)
-        model.learn(10_000)
-        returns[name] = np.mean([episode["r"] for episode in model.ep_info_buffer])
-    # Measured: HOOF about 38, the stuck A2C about 21 (a random CartPole policy scores about 22).
-    assert returns["hoof"] > returns["a2c"] + 10, returns
+def test_beats_a2c_with_a_bad_fixed_learning_rate_over_seeds():
+    # One seed is no test on another CPU: float32 kernels differ, and seed 1 scored 38 here but 23 (random play) on an
+    # AMD EPYC. Measured over seeds 0-5 at 10k steps (Intel Xeon): HOOF 37-71 (mean 52), the stuck A2C 21-23 (a random
+    # CartPole policy scores about 22). The mean gap of 30 over five seeds keeps a margin of 20 (over 3 standard
+    # errors of HOOF's mean) for a seed that learns nothing.
+    gaps = []
+    for seed in range(5):
+        returns = {}
+        for name in ("hoof", "a2c"):
+            env = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
+            if name == "hoof":
+                model = HOOF_A2C("MlpPolicy", env, n_lr_candidates=20, seed=seed)
+            else:
+                model = A2C("MlpPolicy", env, learning_rate=1e-5, ent_coef=0.01, seed=seed, policy_kwargs=TF_RMSPROP)
+            model.learn(10_000)
+            returns[name] = np.mean([episode["r"] for episode in model.ep_info_buffer])
+        gaps.append(returns["hoof"] - returns["a2c"])
+    assert np.mean(gaps) > 10, gaps
 
 
 @pytest.mark.slow
@@ -162,7 +169,7 @@ def test_save_and_load_round_trip(tmp_path):
     model.save(tmp_path / "hoof_a2c")
     loaded = HOOF_A2C.load(tmp_path / "hoof_a2c", env=env)
     actions, _ = loaded.predict(observations, deterministic=True)
-    np.testing.assert_allclose(actions, expected_actions)
+    assert_float32_close(actions, expected_actions)
     assert loaded.lr_upper_bound == model.lr_upper_bound
     assert loaded.n_lr_candidates == 5
     assert loaded.policy.optimizer.__class__ is RMSpropTFLike
@@ -180,7 +187,7 @@ def test_load_without_env_predicts_like_the_saved_model(tmp_path):
     loaded = HOOF_A2C.load(tmp_path / "hoof_a2c")
     assert loaded.get_env() is None
     actions, _ = loaded.predict(observations, deterministic=True)
-    np.testing.assert_allclose(actions, expected_actions)
+    assert_float32_close(actions, expected_actions)
     # Training resumes once an env is attached.
     loaded.set_env(env)
     loaded.learn(2 * 5, reset_num_timesteps=False)

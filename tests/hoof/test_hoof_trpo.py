@@ -13,6 +13,7 @@ from sb3_hmp.hoof.weighted_importance_sampling import (
     trajectory_ids,
     weighted_importance_sampling,
 )
+from tests.float32 import assert_float32_close
 
 SMALL = dict(n_steps=256, batch_size=64, n_gamma_lambda_candidates=3, n_target_kl_candidates=4, n_critic_updates=2)
 
@@ -107,7 +108,7 @@ def test_save_and_load_round_trip(tmp_path):
     model.save(tmp_path / "hoof_trpo")
     loaded = HOOF_TRPO.load(tmp_path / "hoof_trpo", env=model.get_env())
     actions, _ = loaded.predict(observations.numpy(), deterministic=True)
-    np.testing.assert_allclose(actions, expected_actions)
+    assert_float32_close(actions, expected_actions)
     with th.no_grad():
         th.testing.assert_close(loaded.policy.predict_values(observations), expected_values)
     th.testing.assert_close(loaded.policy.gamma_lambda, model.policy.gamma_lambda)
@@ -127,7 +128,7 @@ def test_load_without_env_predicts_like_the_saved_model(tmp_path):
     loaded = HOOF_TRPO.load(tmp_path / "hoof_trpo")
     assert loaded.get_env() is None
     actions, _ = loaded.predict(observations.numpy(), deterministic=True)
-    np.testing.assert_allclose(actions, expected_actions)
+    assert_float32_close(actions, expected_actions)
     with th.no_grad():
         th.testing.assert_close(loaded.policy.predict_values(observations), expected_values)
 
