@@ -66,10 +66,10 @@ bench-envs:
 soak:
 	$(PYTHON) scripts/soak.py
 
-# HMP (NKCD) vs HOOF_A2C, HOOF_TRPO, A2C and TRPO on Gymnasium MuJoCo v5 (docs/hoof.md).
+# HMP (NKCD) vs HOOF_A2C, HOOF_TRPO, A2C and TRPO on Gymnasium MuJoCo v5 (docs/hoof.md); HMP_STEPS gives HMP its own budget.
 benchmark-hoof:
 	$(PYTHON) scripts/hoof_compare.py $(if $(TASKS),--tasks $(TASKS)) $(if $(SEEDS),--seeds $(SEEDS)) \
-		$(if $(STEPS),--steps $(STEPS)) --out logs/hoof_compare
+		$(if $(STEPS),--steps $(STEPS)) $(if $(HMP_STEPS),--hmp-steps $(HMP_STEPS)) --out logs/hoof_compare
 
 clean:
 	rm -rf .pytest_cache .mypy_cache .ruff_cache build dist *.egg-info
