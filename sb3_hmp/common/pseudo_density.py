@@ -16,7 +16,6 @@ DEFAULT_BALL_RADIUS = 0.1
 # Per-dimension floor of the log-density of bounded families, outside their support (outside every ball of a discrete
 # component, outside [-1, 1] for all of them): eq. (9) gives exactly 0 there. A constant, so it gives no gradient.
 LOG_DENSITY_FLOOR = -18.420680743952367  # log(1e-8)
-_MASKED = -1e4
 # Uniform draws inside a ball stay this far (as a fraction of the ball) from its ends, so that no sample lands on the
 # box's edge, where a Kumaraswamy density is singular.
 _BALL_END_MARGIN = 1e-6
@@ -79,7 +78,12 @@ def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th
         log_density = scores - log_lengths[nearest]
         return th.where(in_ball, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR))
     in_balls = ((actions.unsqueeze(-1) - centres).abs() <= radius) & inside_box.unsqueeze(-1)
+    in_any_ball = in_balls.any(-1)
     scores = bin_log_probs - log_lengths
-    # Masking with a finite value (not -inf) keeps the logsumexp gradient finite when no ball contains the action.
-    masked = th.where(in_balls, scores, th.full_like(scores, _MASKED))
-    return th.logsumexp(masked, dim=-1).clamp(min=LOG_DENSITY_FLOOR)
+    # Bins whose ball misses the action are -inf, so that none adds to an improbable bin's score; an action in no ball
+    # gets zeros instead, so that its (discarded) logsumexp and the gradient through it stay finite.
+    masked = th.where(in_balls, scores, th.full_like(scores, -th.inf))
+    masked = th.where(in_any_ball.unsqueeze(-1), masked, th.zeros_like(masked))
+    log_density = th.logsumexp(masked, dim=-1)
+    # The floor replaces only actions outside every ball: inside one, however improbable, the score keeps its gradient.
+    return th.where(in_any_ball, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR))

@@ -64,6 +64,55 @@ def test_gradient_is_finite_outside_the_support():
     assert th.isfinite(log_probs.grad).all()
 
 
+def _reference_log_pseudo_density(logits: th.Tensor, action: float, n_bins: int, radius: float) -> th.Tensor:
+    """Eq. (9) term by term in float64, with no floor: log sum_k p_k 1[|a - c_k| <= radius] / |ball_k in box|."""
+    centres = [-1.0 + 2.0 * k / (n_bins - 1) for k in range(n_bins)]
+    indicators = th.tensor([float(abs(action - c) <= radius) for c in centres], dtype=th.float64)
+    lengths = th.tensor([min(c + radius, 1.0) - max(c - radius, -1.0) for c in centres], dtype=th.float64)
+    return (logits.double().softmax(-1) * indicators / lengths).sum().log()
+
+
+@pytest.mark.parametrize("action", [0.03, 0.05, 0.08])
+def test_overlapping_balls_keep_the_gradient_of_an_improbable_bin(action):
+    # 21 bins at radius 0.1: the action lies only in the balls of the bins at 0 and 0.1, both of probability ~1e-19,
+    # so its density lies far below the floor, yet it is inside the support and must score (and train) as such.
+    n_bins = 21
+    logits = th.zeros(n_bins)
+    logits[[10, 11]] = -40.0
+    logits.requires_grad_(True)
+    value = log_pseudo_density(logits.log_softmax(-1), th.tensor(action), bin_centres(n_bins), 0.1)
+    (gradient,) = th.autograd.grad(value, logits)
+    reference_logits = logits.detach().double().requires_grad_(True)
+    reference = _reference_log_pseudo_density(reference_logits, action, n_bins, 0.1)
+    (reference_gradient,) = th.autograd.grad(reference, reference_logits)
+    assert reference.item() < LOG_DENSITY_FLOOR - 20.0
+    assert value.item() == pytest.approx(reference.item(), rel=1e-6)
+    assert gradient.abs().max() > 0.1
+    assert gradient.tolist() == pytest.approx(reference_gradient.tolist(), abs=1e-5)
+
+
+def test_overlapping_balls_score_a_single_improbable_ball_exactly():
+    # 13 bins are 1/6 apart: balls of radius 0.1 overlap, and 0.02 lies only in the ball around 0. Its bin's
+    # log-probability, -1e5, is the score (minus the ball's log-length), with no other bin contributing.
+    bin_log_probs = th.full((13,), math.log(1 / 12))
+    bin_log_probs[6] = -1e5
+    bin_log_probs.requires_grad_(True)
+    value = log_pseudo_density(bin_log_probs, th.tensor(0.02), bin_centres(13), 0.1)
+    (gradient,) = th.autograd.grad(value, bin_log_probs)
+    assert value.item() == pytest.approx(-1e5 - math.log(0.2), rel=1e-6)
+    assert gradient.tolist() == pytest.approx([0.0] * 6 + [1.0] + [0.0] * 6, abs=1e-6)
+
+
+@pytest.mark.parametrize("action", [1.05, -1.2, -3.0])
+def test_overlapping_balls_floor_actions_outside_every_ball(action):
+    # With overlapping balls the union covers the box, so only actions beyond it are outside every ball.
+    logits = th.zeros(21, requires_grad=True)
+    value = log_pseudo_density(logits.log_softmax(-1), th.tensor(action), bin_centres(21), 0.1)
+    (gradient,) = th.autograd.grad(value, logits)
+    assert value.item() == pytest.approx(LOG_DENSITY_FLOOR, abs=1e-6)
+    assert gradient.tolist() == [0.0] * 21
+
+
 @pytest.mark.parametrize("n_bins", [2, 5, 9])
 def test_samples_in_balls_follow_the_pseudo_density(n_bins):
     # Draws of bins then uniform points must have eq. (9)'s density: compare a histogram with the density itself.
