@@ -20,4 +20,7 @@ def categorical_kl_divergence(log_p: th.Tensor, log_q: th.Tensor) -> th.Tensor:
     :param log_q: Normalized log-probabilities, shape [..., M].
     :return: KL(p || q), shape [...].
     """
+    # By hand rather than torch's kl_divergence(Categorical, Categorical), which measured 2.5-4x slower forward and
+    # backward on CPU for bins of shape [1, 320, 12, 2..21] and 15-25x for a [320, 3] selector: it builds both
+    # distributions and masks zero probabilities, which the finite log-softmax outputs passed here never have.
     return (log_p.exp() * (log_p - log_q)).sum(-1)

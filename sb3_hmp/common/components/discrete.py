@@ -4,6 +4,7 @@ from abc import abstractmethod
 from typing import ClassVar
 
 import torch as th
+from torch.distributions import Categorical
 
 from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
 from sb3_hmp.common.mixture import categorical_kl_divergence
@@ -45,8 +46,7 @@ class DiscreteFamily(ComponentFamily):
     def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
         with th.no_grad():
             bin_log_probs = self.bin_log_probs(params)
-            gumbel = -th.log(-th.log(th.rand((n_samples, *bin_log_probs.shape), device=bin_log_probs.device)))
-            indices = (bin_log_probs + gumbel).argmax(-1)  # [N, G, B, D]
+            indices = Categorical(logits=bin_log_probs, validate_args=False).sample((n_samples,))  # [N, G, B, D]
             return sample_in_balls(self.centres(bin_log_probs)[indices], self.ball_radius).transpose(0, 1)
 
     def mode(self, params: DistributionParams, edge_width: float = 0.0) -> th.Tensor:
