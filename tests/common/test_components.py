@@ -9,11 +9,7 @@ from scipy import integrate
 from scipy.stats import norm
 
 from sb3_hmp.common.components import CategoricalFamily, DiscreteGaussianFamily, GaussianFamily, KumaraswamyFamily
-from sb3_hmp.common.components.kumaraswamy import (
-    kumaraswamy_density_mode,
-    kumaraswamy_kl_divergence,
-    kumaraswamy_log_prob,
-)
+from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION, kumaraswamy_density_mode, kumaraswamy_kl_divergence
 from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR
 
 DOUBLE = th.float64
@@ -74,11 +70,23 @@ def test_kumaraswamy_log_prob_matches_closed_form_and_integrates_to_one(a, b):
     assert total == pytest.approx(1.0, abs=2e-3)
 
 
-def test_kumaraswamy_log_prob_is_finite_at_the_edges_and_floored_beyond_them():
-    a, b = th.tensor(2.0), th.tensor(5.0)
-    values = kumaraswamy_log_prob(th.tensor([0.0, 1e-8, 1.0 - 1e-8, 1.0]), a, b)
-    assert th.isfinite(values).all()
+@pytest.mark.parametrize("dtype", [th.float32, DOUBLE])
+def test_kumaraswamy_log_prob_is_finite_at_the_edges_and_floored_beyond_them(dtype):
     family = KumaraswamyFamily(1)
+    eps = th.finfo(dtype).eps
+    # The edges, the floats next to them, and concentrations far beyond the grid (where x^a underflows at an edge).
+    concentrations = [MIN_CONCENTRATION, 1.0, 5.0, 1e4]
+    pairs = [(a, b) for a in concentrations for b in concentrations]
+    params = {
+        "a": th.tensor([[[a] for a, _ in pairs]], dtype=dtype, requires_grad=True),
+        "b": th.tensor([[[b] for _, b in pairs]], dtype=dtype, requires_grad=True),
+    }
+    actions = th.tensor([-1.0, -1.0 + eps / 2, 1.0 - eps / 2, 1.0], dtype=dtype).view(4, 1, 1).expand(4, len(pairs), 1)
+    values = family.log_prob(params, actions)
+    values.sum().backward()
+    assert th.isfinite(values).all()
+    assert th.isfinite(params["a"].grad).all() and th.isfinite(params["b"].grad).all()
+
     params = {"a": th.tensor([[[0.4]]], requires_grad=True), "b": th.tensor([[[3.0]]], requires_grad=True)}
     values = family.log_prob(params, th.tensor([[[-4.0]], [[1.0]], [[-1.0]], [[1.2]]]))
     assert th.isfinite(values).all()
@@ -88,23 +96,106 @@ def test_kumaraswamy_log_prob_is_finite_at_the_edges_and_floored_beyond_them():
     assert params["a"].grad.abs().item() == 0.0 and params["b"].grad.abs().item() == 0.0
 
 
+def _mpmath_edge_cell(a: float, b: float, cell: float, upper: bool):
+    """
+    The mass of the cell [0, cell] in x (in 1 - x if ``upper``) and the mean scores of a and b over it, from the
+    density's closed form by 20-digit quadrature, as log P(cell) and E[d log p / d(a, b) | cell].
+    """
+    mpmath = pytest.importorskip("mpmath")
+    mpmath.mp.dps = 20
+    a, b, cell = mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(cell)
+
+    def terms(t):
+        # x, log x and 1 - x^a at the distance t from the edge, each without cancellation.
+        if upper:
+            log_x = mpmath.log1p(-t)
+            return 1 - t, log_x, -mpmath.expm1(a * log_x)
+        return t, mpmath.log(t), -mpmath.expm1(a * mpmath.log(t))
+
+    def density(t):
+        x, _, one_minus_power = terms(t)
+        return a * b * x ** (a - 1) * one_minus_power ** (b - 1)
+
+    def score_a(t):
+        _, log_x, one_minus_power = terms(t)
+        return 1 / a + log_x - (b - 1) * (1 - one_minus_power) * log_x / one_minus_power
+
+    def score_b(t):
+        return 1 / b + mpmath.log(terms(t)[2])
+
+    def integral(f):
+        return mpmath.quad(lambda t: density(t) * f(t), [0, cell / 1e6, cell])
+
+    mass = integral(lambda t: 1)
+    return float(mpmath.log(mass)), float(integral(score_a) / mass), float(integral(score_b) / mass)
+
+
+@pytest.mark.parametrize(
+    "a, b, dtype",
+    [
+        (MIN_CONCENTRATION, 1.0, th.float32),
+        (MIN_CONCENTRATION, 1.0, DOUBLE),
+        (1.0, MIN_CONCENTRATION, th.float32),
+        (MIN_CONCENTRATION, 5.0, th.float32),
+        (0.5, 0.3, DOUBLE),
+        (2.0, 3.0, th.float32),
+    ],
+)
+def test_kumaraswamy_exact_edges_score_the_mean_density_and_mean_score_of_their_cell(a, b, dtype):
+    # y = -1 (+1) is the float of every x (1 - x) in [0, eps / 8]: its log-density is log(P(cell) / |cell|) in y, and
+    # its gradient is the mean score over the cell, which keeps the expected score zero.
+    family = KumaraswamyFamily(1)
+    cell = th.finfo(dtype).eps / 8
+    params = {
+        "a": th.tensor([[[a]]], dtype=dtype, requires_grad=True),
+        "b": th.tensor([[[b]]], dtype=dtype, requires_grad=True),
+    }
+    for edge, upper in ((-1.0, False), (1.0, True)):
+        log_mass, score_a, score_b = _mpmath_edge_cell(a, b, cell, upper)
+        value = family.log_prob(params, th.tensor([[[edge]]], dtype=dtype))[0, 0, 0]
+        grad_a, grad_b = th.autograd.grad(value, [params["a"], params["b"]])
+        assert value.item() == pytest.approx(log_mass - math.log(2 * cell), rel=1e-5)
+        assert grad_a.item() == pytest.approx(score_a, rel=1e-4, abs=1e-6)
+        assert grad_b.item() == pytest.approx(score_b, rel=1e-4, abs=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [th.float32, DOUBLE])
+@pytest.mark.parametrize("a, b, edge", [(MIN_CONCENTRATION, 1.0, -1.0), (1.0, MIN_CONCENTRATION, 1.0)])
+def test_kumaraswamy_samples_round_onto_an_edge_as_often_as_its_cell_holds(a, b, edge, dtype):
+    # The cells that log_prob assumes: the edge holds x (or 1 - x) in [0, eps / 8], the next float [eps / 8, 3 eps / 8].
+    family = KumaraswamyFamily(1)
+    th.manual_seed(0)
+    n = 400_000
+    samples = family.sample({"a": th.tensor([[[a]]], dtype=dtype), "b": th.tensor([[[b]]], dtype=dtype)}, n).flatten()
+    eps = th.finfo(dtype).eps
+
+    def tail(t):  # P(x <= t) at the lower edge, P(1 - x <= t) at the upper one, from the closed-form CDF
+        return -math.expm1(b * math.log1p(-(t**a))) if edge < 0 else (-math.expm1(a * math.log1p(-t))) ** b
+
+    next_float = edge - math.copysign(eps / 2, edge)
+    for value, probability in ((edge, tail(eps / 8)), (next_float, tail(3 * eps / 8) - tail(eps / 8))):
+        frequency = (samples == value).double().mean().item()
+        assert abs(frequency - probability) < 5 * math.sqrt(probability * (1 - probability) / n)
+
+
 def test_kumaraswamy_log_prob_keeps_its_precision_next_to_the_upper_edge():
     # 1 - x is tiny here: computing log(1 - x^a) from x itself would lose it, from 1 - y it does not.
     family = KumaraswamyFamily(1)
     a, b = 2.0, 0.5
     params = {"a": th.tensor([[[a]]]), "b": th.tensor([[[b]]])}
-    y = 1.0 - 2.0**-20  # exact in float32
-    x = (y + 1.0) / 2.0
-    expected = math.log(a * b) + (a - 1) * math.log(x) + (b - 1) * math.log(1 - x**a) - math.log(2)
-    assert family.log_prob(params, th.tensor([[[y]]])).item() == pytest.approx(expected, rel=1e-5)
+    # 2^-24 is the last float32 below 1, which the sampler reaches (it rounds 1 - 2(1 - x) from 1 - x).
+    for distance in (2.0**-20, 2.0**-24):
+        log_x = math.log1p(-distance / 2.0)  # x = (y + 1) / 2 = 1 - distance / 2, exactly
+        expected = math.log(a * b) + (a - 1) * log_x + (b - 1) * math.log(-math.expm1(a * log_x)) - math.log(2)
+        assert family.log_prob(params, th.tensor([[[1.0 - distance]]])).item() == pytest.approx(expected, rel=1e-5)
 
 
 @pytest.mark.parametrize("a, b", [(2.0, 3.0), (5.0, 2.0), (1.5, 4.0), (1.2, 1.3)])
 def test_kumaraswamy_density_mode_is_the_density_argmax(a, b):
-    grid = th.linspace(1e-5, 1 - 1e-5, 200_001, dtype=DOUBLE)
-    brute_force = grid[kumaraswamy_log_prob(grid, th.tensor(a, dtype=DOUBLE), th.tensor(b, dtype=DOUBLE)).argmax()]
+    grid = np.linspace(1e-5, 1 - 1e-5, 200_001)
+    brute_force = grid[((a - 1) * np.log(grid) + (b - 1) * np.log1p(-(grid**a))).argmax()]
     assert kumaraswamy_density_mode(th.tensor(a, dtype=DOUBLE), th.tensor(b, dtype=DOUBLE)).item() == pytest.approx(
-        brute_force.item(), abs=1e-3
+        brute_force, abs=1e-3
     )
 
 
@@ -128,7 +219,8 @@ def test_kumaraswamy_kl_matches_the_closed_form_at_b_one(a_p, a_q):
     expected = math.log(a_p / a_q) - (a_p - a_q) / a_p
     one = th.tensor(1.0)
     actual = kumaraswamy_kl_divergence(th.tensor(a_p), one, th.tensor(a_q), one).item()
-    assert actual == pytest.approx(expected, rel=0.01, abs=1e-7)
+    # The accuracy claimed in the module and docs/hmp.md (1e-4 relative); abs for a_p = a_q, where KL = 0.
+    assert actual == pytest.approx(expected, rel=1e-4, abs=1e-7)
 
 
 def _mpmath_kumaraswamy_kl(a_p: float, b_p: float, a_q: float, b_q: float) -> float:
@@ -163,7 +255,7 @@ def _mpmath_kumaraswamy_kl(a_p: float, b_p: float, a_q: float, b_q: float) -> fl
 def test_kumaraswamy_kl_matches_a_high_precision_integral(p, q):
     expected = _mpmath_kumaraswamy_kl(*p, *q)
     actual = kumaraswamy_kl_divergence(*(th.tensor(v) for v in (*p, *q))).item()
-    assert actual == pytest.approx(expected, rel=0.01)
+    assert actual == pytest.approx(expected, rel=1e-4)
 
 
 def test_kumaraswamy_initial_concentration():

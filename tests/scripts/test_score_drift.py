@@ -1,4 +1,7 @@
-"""scripts/score_drift.py: with flat weights and samples from the mixture itself, no parameter drifts."""
+"""
+scripts/score_drift.py: with flat weights and samples from the mixture itself, no parameter drifts, at initialization
+(mixtures) and at the extremes of each component family (``GRID``).
+"""
 
 import importlib.util
 from pathlib import Path
@@ -7,6 +10,7 @@ import pytest
 import torch as th
 
 from sb3_hmp.common.components.discrete import DiscreteFamily
+from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION
 
 ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("score_drift", ROOT / "scripts" / "score_drift.py")
@@ -14,12 +18,22 @@ assert spec is not None and spec.loader is not None
 score_drift = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(score_drift)
 
+# The bound on every z = mean / SE, each nearly standard normal without drift (20k or 200k independent samples). The
+# tests below check 51 (mixtures) and 90 (GRID) of them: a bound of 3 would fail by chance with probability
+# 1 - (1 - 0.0027)^141 = 32% per seed (NKCD alone reaches 3.1 at seed 0), while 4.5 has 6.8e-6 per value, 1e-3 for
+# all of them. Seeds are fixed, so the tests are deterministic on one machine; another CPU may round a few vectorized
+# log/exp results differently, which moves a z by far less than the gap between the seeded values (at most 3.1) and
+# 4.5. Drift is still caught: the Kumaraswamy scored exact edge samples at the clamp log x = log(tiny) before, with z
+# from 6 (a = 0.4, b = 1) to 128 (a = 0.2, b = 5) on GRID, and the mixtures' old samplers reached z = 129.
+Z_BOUND = 4.5
+GRID_SAMPLES = 200_000
+
 
 @pytest.mark.parametrize("components", ["NC2", "NKCD", "random:10"])
 def test_every_parameter_has_zero_expected_score(components):
     rows = score_drift.score_drift(components, action_dim=2, n_states=20_000, seed=0)
     assert len(rows) > 2
-    drifting = [(row.component, row.parameter, row.index, round(row.z, 1)) for row in rows if abs(row.z) >= 3.0]
+    drifting = [(row.component, row.parameter, row.index, round(row.z, 1)) for row in rows if abs(row.z) >= Z_BOUND]
     assert not drifting
 
 
@@ -36,3 +50,20 @@ def test_the_estimate_detects_a_sampler_that_does_not_match_its_density(monkeypa
     rows = score_drift.score_drift("NKCD", action_dim=2, n_states=20_000, seed=0)
     kumaraswamy = [row for row in rows if row.component.endswith("kumaraswamy")]
     assert max(abs(row.z) for row in kumaraswamy) > 10
+
+
+@pytest.mark.parametrize("point", score_drift.GRID, ids=[point.label for point in score_drift.GRID])
+def test_every_component_has_zero_expected_score_at_its_extremes(point):
+    rows = score_drift.component_score_drift(point, n_samples=GRID_SAMPLES, seed=0)
+    assert len(rows) == sum(len(value) if isinstance(value, tuple) else 1 for value in point.params.values())
+    # A zero standard error is only right where every score is exactly zero (a one-hot discrete Gaussian).
+    assert all(row.standard_error > 0 or row.mean == 0 for row in rows)
+    drifting = [(row.parameter, row.index, round(row.z, 1)) for row in rows if abs(row.z) >= Z_BOUND]
+    assert not drifting
+
+
+def test_the_kumaraswamy_grid_spans_its_concentration_range():
+    pairs = {(point.params["a"], point.params["b"]) for point in score_drift.GRID if point.label.startswith("kumaraswamy")}
+    low = MIN_CONCENTRATION
+    assert {(low, 1.0), (1.0, low), (low, low), (5.0, 5.0), (low, 5.0), (5.0, low)} <= pairs
+    assert all(low <= value <= 5.0 for pair in pairs for value in pair)

@@ -18,8 +18,11 @@ from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS, LOG_DENSITY_FLOOR
 from sb3_hmp.common.utils import inverse_softplus
 
 MIN_CONCENTRATION = 0.2
-# Distance kept from the edges of (0, 1) when sampling, so that a sample's log stays finite.
+# Keeps the interior-mode formula finite where th.where discards it (a * b <= 1).
 EDGE_EPSILON = 1e-6
+# Below this log x^a, log(1 - (1 - x^a)^b) is log b + log x^a to float precision (the next terms are of relative order
+# x^a and b x^a), while the exact formula fails once x^a underflows.
+_LOG_POWER_ASYMPTOTIC = -30.0
 # Tanh-sinh quadrature of the KL: step and half-width in t. The rule converges double-exponentially even with the
 # logarithmic end singularities of the integrand; 57 nodes keep the error below 1e-4 relative over a, b in [0.2, 5].
 QUADRATURE_STEP = 1.0 / 8.0
@@ -47,30 +50,36 @@ def kumaraswamy_log_prob_from_logs(log_x: th.Tensor, a: th.Tensor, b: th.Tensor)
     return a.log() + b.log() + (a - 1.0) * log_x + (b - 1.0) * log1mexp(a * log_x)
 
 
-def kumaraswamy_log_prob(x: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
-    """
-    :param x: Points in (0, 1); the ends are clamped to the nearest representable interior points.
-    :return: The element-wise log-density of Kumaraswamy(a, b) at ``x``.
-    """
-    tiny = th.finfo(x.dtype).tiny
-    log_x = th.where(x < 0.5, x.clamp(min=tiny).log(), th.log1p((x - 1.0).clamp(max=-th.finfo(x.dtype).eps / 2)))
-    return kumaraswamy_log_prob_from_logs(log_x, a, b)
-
-
 def kumaraswamy_cdf(x: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
     """:return: F(x) = 1 - (1 - x^a)^b for x in [0, 1]."""
     return 1.0 - (1.0 - x.clamp(0.0, 1.0).pow(a)).pow(b)
 
 
-def kumaraswamy_quantile(u: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
+def kumaraswamy_log_quantile(u: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
     """
-    Inverse CDF, F^-1(u) = (1 - (1 - u)^(1/b))^(1/a), written with log1p/expm1 for stability.
+    log F^-1(u) = log(1 - (1 - u)^(1/b)) / a, through log(1 - x^a) = log(1 - u) / b, so that x keeps its relative
+    precision near 0 and 1 - x near 1 (``-expm1`` of the result).
 
-    :param u: Probabilities in (0, 1).
-    :return: Points in [0, 1].
+    :param u: Probabilities in [0, 1]; u = 0 gives log x = -inf (x = 0), u = 1 gives 0 (x = 1).
+    :param a: First concentration (> 0), broadcastable with ``u``.
+    :param b: Second concentration (> 0), broadcastable with ``u``.
+    :return: log x, in [-inf, 0].
     """
-    u = u.clamp(EDGE_EPSILON, 1.0 - EDGE_EPSILON)
-    return th.exp(th.log(-th.expm1(th.log1p(-u) / b)) / a)
+    return log1mexp(th.log1p(-u) / b) / a
+
+
+def _log_lower_tail(log_x: float, a: th.Tensor, b: th.Tensor) -> th.Tensor:
+    """:return: log F(x) = log(1 - (1 - x^a)^b) for a fixed x, finite with a finite gradient for all a, b > 0."""
+    log_power = a * log_x
+    # Each branch sees only inputs of its own side (as in log1mexp), so that the discarded one stays finite.
+    exact = log1mexp(b * log1mexp(log_power.clamp(min=_LOG_POWER_ASYMPTOTIC)))
+    asymptotic = b.log() + log_power.clamp(max=_LOG_POWER_ASYMPTOTIC)
+    return th.where(log_power > _LOG_POWER_ASYMPTOTIC, exact, asymptotic)
+
+
+def _log_upper_tail(log1p_minus_x: float, a: th.Tensor, b: th.Tensor) -> th.Tensor:
+    """:return: log(1 - F(1 - x)) = b log(1 - (1 - x)^a) for a fixed x, from log(1 - x)."""
+    return b * log1mexp(a * log1p_minus_x)
 
 
 def kumaraswamy_density_mode(a: th.Tensor, b: th.Tensor) -> th.Tensor:
@@ -124,6 +133,18 @@ class KumaraswamyFamily(ComponentFamily):
     Kumaraswamy(a, b) per dimension on [0, 1], mapped affinely to [-1, 1] (y = 2x - 1, log p_Y = log p_X - log 2).
     a, b = softplus(raw) + MIN_CONCENTRATION, both initialized at ``init_concentration`` (1.0 is uniform). Outside
     [-1, 1] a dimension scores ``LOG_DENSITY_FLOOR`` (the mixture's common measure, see ``sb3_hmp.common.pseudo_density``).
+
+    Why exact edges are scored apart: a sample is the float nearest to 2x - 1, and at small a (b) a few percent of the
+    mass rounds onto exactly -1 (+1) in float32 (2.7% at a = 0.2, b = 1), where the density is infinite or zero and its
+    score is not the score of the samples that round there. Inside the box the density at a float stands for the mass
+    of its rounding cell, as for any continuous family; an exact edge is scored by the mean density over its own cell,
+    P(cell) / |cell|, whose score (the gradient of log P(cell)) is the mean score of the samples in that cell, so the
+    expected score stays zero (``scripts/score_drift.py --grid``). This depends on the action alone, so actions
+    replayed from a buffer score as they were sampled, and no concentration has to be ruled out. Cells of -1 and +1:
+    x and 1 - x in [0, eps / 8], ``eps`` of the actions' dtype (the dtype that sampled them): floats just inside +-1
+    are eps / 2 apart, and ``sample`` rounds once, 2x - 1 from x below 1/2 and 1 - 2(1 - x) from 1 - x above. What
+    remains is the density's error within the cells next to an edge: over a, b in [0.2, 5] at most 6e-3 on the mean
+    score of a, at a = 0.2, b = 5 in float32 (summed exactly over the cells), 6e-4 of its per-sample standard deviation.
     """
 
     parameter_names: ClassVar[tuple[str, ...]] = ("a", "b")
@@ -141,25 +162,29 @@ class KumaraswamyFamily(ComponentFamily):
 
     def log_prob(self, params: DistributionParams, actions: th.Tensor) -> th.Tensor:
         actions = actions.unsqueeze(0)
-        inside = actions.abs() <= 1.0
-        # log x from whichever of 1 + y and 1 - y is exact in floating point; points outside the box get a harmless
-        # interior value before the floor replaces them (so no inf reaches the gradient).
-        half_distance_up, half_distance_down = (1.0 + actions) / 2.0, (1.0 - actions) / 2.0
-        tiny, half_eps = th.finfo(actions.dtype).tiny, th.finfo(actions.dtype).eps / 2
-        log_x = th.where(
-            actions < 0.0,
-            half_distance_up.clamp(min=tiny, max=0.5).log(),
-            th.log1p(-half_distance_down.clamp(min=half_eps, max=0.5)),
-        )
+        interior = actions.abs() < 1.0
+        # Edges and points outside the box are scored apart: a harmless interior point keeps inf out of the gradient.
+        safe = th.where(interior, actions, th.zeros_like(actions))
+        # log x from whichever of 1 + y and 1 - y is exact in floating point.
+        log_x = th.where(safe < 0.0, ((1.0 + safe) / 2.0).log(), th.log1p(-(1.0 - safe) / 2.0))
         a, b = params["a"].unsqueeze(1), params["b"].unsqueeze(1)
         log_density = kumaraswamy_log_prob_from_logs(log_x, a, b) + _LOG_HALF
-        return th.where(inside, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR)).sum(-1)
+        cell = th.finfo(actions.dtype).eps / 8.0  # the width in x of each edge's rounding cell (class docstring)
+        log_mean_density = _LOG_HALF - math.log(cell)
+        lower_edge = _log_lower_tail(math.log(cell), a, b) + log_mean_density
+        upper_edge = _log_upper_tail(math.log1p(-cell), a, b) + log_mean_density
+        log_density = th.where(interior, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR))
+        log_density = th.where(actions == -1.0, lower_edge, log_density)
+        return th.where(actions == 1.0, upper_edge, log_density).sum(-1)
 
     def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
         with th.no_grad():
             a, b = params["a"].unsqueeze(1), params["b"].unsqueeze(1)
             u = th.rand((a.shape[0], n_samples, *a.shape[2:]), dtype=a.dtype, device=a.device)
-            return 2.0 * kumaraswamy_quantile(u, a, b) - 1.0
+            log_x = kumaraswamy_log_quantile(u, a, b)
+            # One rounding, from the side that holds the precision: 2x - 1 below 1/2, 1 - 2(1 - x) above, so that the
+            # edge cells are those ``log_prob`` scores.
+            return th.where(log_x < _LOG_HALF, 2.0 * log_x.exp() - 1.0, 1.0 + 2.0 * th.expm1(log_x))
 
     def mode(self, params: DistributionParams, edge_width: float = DEFAULT_BALL_RADIUS) -> th.Tensor:
         # The density's argmax; a U-shaped density has one at each edge, and the edge ball holding more mass wins
