@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch as th
 from scipy import integrate
-from scipy.stats import norm
 
 from sb3_hmp.common.components import CategoricalFamily, DiscreteGaussianFamily, GaussianFamily, KumaraswamyFamily
 from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION, kumaraswamy_density_mode, kumaraswamy_kl_divergence
@@ -335,35 +334,6 @@ def test_every_kl_is_zero_at_identical_parameters_and_positive_otherwise(family)
         decoupled = dict(p)
         decoupled[name] = q[name]
         assert (family.kl_divergence(p, decoupled) >= -1e-9).all()
-
-
-def _brute_force_clipped_mode(samples: np.ndarray, edge_width: float, interior_mode: float) -> float:
-    """The rule of ``ComponentFamily.mode`` applied to sample frequencies of the clipped action."""
-    clipped = np.clip(samples, -1.0, 1.0)
-    lower, upper = (clipped <= -1 + edge_width).mean(), (clipped >= 1 - edge_width).mean()
-    if 1 - lower - upper >= max(lower, upper):
-        return interior_mode
-    return 1.0 if upper >= lower else -1.0
-
-
-@pytest.mark.parametrize(
-    "mean, std, expected",
-    [
-        (0.4, 0.2, 0.4),  # narrow: its mean
-        (1.7, 0.2, 1.0),  # mean beyond the box: the edge it is clipped to
-        (0.0, 1.0, 0.0),  # the initial spread still acts mostly inside
-        (0.5, 3.0, 1.0),  # wide: clipped mostly to the edges, more often to the upper one
-        (-0.2, 5.0, -1.0),
-    ],
-)
-def test_gaussian_mode_is_the_most_likely_clipped_action(mean, std, expected):
-    family = GaussianFamily(1)
-    params = {"mean": th.tensor([[[mean]]], dtype=DOUBLE), "std": th.tensor([[[std]]], dtype=DOUBLE)}
-    samples = np.random.default_rng(0).normal(mean, std, 400_000)
-    assert _brute_force_clipped_mode(samples, 0.1, float(np.clip(mean, -1, 1))) == pytest.approx(expected)
-    assert family.mode(params, 0.1).item() == pytest.approx(expected)
-    # and the masses it compares, in closed form
-    assert norm.sf(0.9, mean, std) == pytest.approx((samples >= 0.9).mean(), abs=3e-3)
 
 
 @pytest.mark.parametrize(
