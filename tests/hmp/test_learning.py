@@ -1,11 +1,14 @@
 """
-HMP learns with fixed seeds, and its deterministic action acts like the policy: Pendulum-v1 in the default suite,
+HMP learns, and its deterministic action acts at least as well as the policy: a one-step target task over seeds in the
+default suite (a seeded run takes another trajectory on another CPU, so one seed proves nothing there); Pendulum-v1 and
 cartpole-swingup at the settings of zoo_configs/hmp.yml in the slow one.
 """
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -66,6 +69,66 @@ def train_pendulum(components: str, steps: int) -> HMP:
     return model.learn(steps)
 
 
+class TargetEnv(gym.Env):
+    """Observe a target in [-0.8, 0.8], get minus the distance of the action to it; a new target every step, 20 steps."""
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self._target = np.zeros(1, np.float32)
+        self._steps = 0
+
+    def _new_target(self) -> np.ndarray:
+        self._target = self.np_random.uniform(-0.8, 0.8, 1).astype(np.float32)
+        return self._target
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._steps = 0
+        return self._new_target(), {}
+
+    def step(self, action):
+        reward = -float(abs(action[0] - self._target[0]))
+        self._steps += 1
+        return self._new_target(), reward, False, self._steps >= 20, {}
+
+
+def learn_the_target(components: str, seed: int) -> tuple[float, float]:
+    model = HMP(
+        "MlpPolicy",
+        make_vec_env(TargetEnv, seed=seed),
+        learning_rate=1e-3,
+        learning_starts=200,
+        batch_size=16,
+        sequence_length=5,
+        n_action_samples=10,
+        gradient_steps=1,
+        gamma=0.5,
+        target_update_interval=25,
+        policy_kwargs=dict(components=components, net_arch=[32], selector_net_arch=[16], critic_net_arch=[64, 64]),
+        seed=seed,
+    ).learn(1000)
+    returns = []
+    for deterministic in (True, False):
+        mean_return, _ = evaluate_policy(
+            model, make_vec_env(TargetEnv, seed=100), n_eval_episodes=5, deterministic=deterministic
+        )
+        returns.append(float(mean_return))
+    return returns[0], returns[1]
+
+
+@pytest.mark.parametrize("components", ["NC2", "NKCD"])
+def test_mixtures_learn_a_target_over_seeds_and_act_deterministically_as_well(components):
+    # Measured at 1000 env steps, seeds 0-2 (Intel Xeon, one thread): deterministic -2.7 to -3.1 for NKCD, -5.1 to -5.2
+    # for NC2 (a bang-bang member and a sigma 0.3 Gaussian); stochastic -8.2 to -11.3. The untrained models score -8.6
+    # to -21 (mean -17; a uniform random action about -11). -7 leaves 2 to NC2's mean and 10 to the untrained one.
+    results = [learn_the_target(components, seed) for seed in range(3)]
+    print(f"{components}: (deterministic, stochastic) per seed {results}")
+    assert np.mean([deterministic for deterministic, _ in results]) >= -7.0, results
+    assert all(at_least_nine_tenths_of(deterministic, stochastic) for deterministic, stochastic in results), results
+
+
+@pytest.mark.slow
 def test_nc2_learns_pendulum_and_acts_deterministically_as_well():
     deterministic, stochastic = evaluate_both_ways(train_pendulum("NC2", 6000), "Pendulum-v1")
     assert deterministic >= THRESHOLD
