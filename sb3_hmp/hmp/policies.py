@@ -378,11 +378,12 @@ class MixtureActor(nn.Module):
             group_log_probs = family.log_prob(stacked, actions)
             target_log_probs.append(group_log_probs[:size].detach())
             log_probs.append(group_log_probs[size:][rows])
-            variant_params = {key: value[size:] for key, value in stacked.items()}
-            repeated_target = {
-                key: value.repeat(n_variants, *([1] * (value.dim() - 1))) for key, value in target_params.items()
-            }
-            kls.append(family.kl_divergence(repeated_target, variant_params)[rows])
+            # One KL call per variant, in the stacking order: a family can use what its variant shares with the target
+            # (the Kumaraswamy's b variant has a closed form).
+            variant_kls = [
+                family.decoupled_kl_divergence(target_params, online_params, name) for name in family.parameter_names
+            ]
+            kls.append(th.cat(variant_kls)[rows])
             indices.append(th.arange(offset, offset + size, device=rows.device).repeat(n_variants)[rows])
             offset += size
         return DecoupledTerms(th.cat(target_log_probs), th.cat(log_probs), th.cat(kls), th.cat(indices))

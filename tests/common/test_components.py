@@ -366,3 +366,49 @@ def test_kumaraswamy_mode_is_an_action_it_takes(a, b, expected):
         grid = th.linspace(-1, 1, 200_001, dtype=DOUBLE)[1:-1].view(1, -1, 1)
         densities = family.log_prob(params, grid)[0]
         assert mode == pytest.approx(grid.flatten()[densities.argmax()].item(), abs=2e-3)
+
+
+DECOUPLED_KUMARASWAMY_CASES = [
+    # (a_target, b_target, online value): trust-region-sized moves, and large ones, over the reachable range.
+    (1.0, 1.0, 1.05),
+    (0.2, 5.0, 0.21),
+    (5.0, 0.2, 4.7),
+    (0.3, 0.3, 0.6),
+    (2.0, 3.0, 1.2),
+    (4.0, 1.0, 4.0001),
+]
+
+
+@pytest.mark.parametrize("a, b, online", DECOUPLED_KUMARASWAMY_CASES)
+@pytest.mark.parametrize("name", ["a", "b"])
+def test_kumaraswamy_decoupled_kl_matches_quadrature_and_the_general_kls_gradient(a, b, online, name):
+    family = KumaraswamyFamily(1)
+    target = {"a": th.tensor([[[a]]], dtype=DOUBLE), "b": th.tensor([[[b]]], dtype=DOUBLE)}
+    online_value = th.tensor([[[online]]], dtype=DOUBLE, requires_grad=True)
+    decoupled = family.decoupled_kl_divergence(target, {**target, name: online_value}, name)
+    # Reference value: the definition integrated in x with 30 digits (the module claims 1e-4 relative).
+    a_q, b_q = (online, b) if name == "a" else (a, online)
+    assert decoupled.item() == pytest.approx(_mpmath_kumaraswamy_kl(a, b, a_q, b_q), rel=1e-4)
+    # Reference gradient: the general two-parameter quadrature, through autograd (itself checked against mpmath above).
+    (gradient,) = th.autograd.grad(decoupled.sum(), online_value)
+    general_online = online_value.detach().clone().requires_grad_(True)
+    general = family.kl_divergence(target, {**target, name: general_online})
+    (general_gradient,) = th.autograd.grad(general.sum(), general_online)
+    assert gradient.item() == pytest.approx(general_gradient.item(), rel=1e-5, abs=1e-10)
+
+
+def test_kumaraswamy_decoupled_kl_is_zero_without_a_move_and_keeps_the_general_kls_float32_values():
+    generator = th.Generator().manual_seed(0)
+    a = 0.2 + 4.8 * th.rand(3, 40, 4, generator=generator)
+    b = 0.2 + 4.8 * th.rand(3, 40, 4, generator=generator)
+    family = KumaraswamyFamily(4)
+    target = {"a": a, "b": b}
+    for name in ("a", "b"):
+        assert th.all(family.decoupled_kl_divergence(target, target, name).abs() <= 1e-7)
+        moved = {**target, name: target[name] * (1.0 + 0.05 * th.randn(3, 40, 4, generator=generator)).clamp(min=0.5)}
+        th.testing.assert_close(
+            family.decoupled_kl_divergence(target, moved, name),
+            family.kl_divergence(target, {**target, name: moved[name]}),
+            rtol=1e-4,
+            atol=1e-7,
+        )

@@ -80,6 +80,19 @@ class ComponentFamily(ABC):
         :return: Shape [G, B, D].
         """
 
+    def decoupled_kl_divergence(self, target: DistributionParams, online: DistributionParams, name: str) -> th.Tensor:
+        """
+        KL(target || decoupled) of the M-step's variant with parameter ``name`` online and the others at their target
+        values (eq. 8), per action dimension. A family whose variants have a cheaper form than its general KL
+        overrides this.
+
+        :param target: Target-network parameters (no gradient).
+        :param online: Online-network parameters.
+        :param name: The parameter group that is online.
+        :return: Shape [G, B, D].
+        """
+        return self.kl_divergence(target, with_online_parameter(target, online, name))
+
     def initial_raw_bias(self, spec: dict) -> th.Tensor:
         """
         Bias of the output layer, so that the component starts at its configured initial spread.
