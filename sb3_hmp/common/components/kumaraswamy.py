@@ -27,6 +27,10 @@ _LOG_POWER_ASYMPTOTIC = -30.0
 # logarithmic end singularities of the integrand; 57 nodes keep the error below 1e-4 relative over a, b in [0.2, 5].
 QUADRATURE_STEP = 1.0 / 8.0
 QUADRATURE_HALF_WIDTH = 3.5
+# The shared-b KL integrates a difference of log-tails that vanishes at a_q = a_p: 34 nodes keep it within 1e-6
+# relative of a 1/32-step rule over a_p, b in [0.2, 5] and a_q / a_p in [0.04, 25] (57 nodes: 1e-8).
+SHARED_B_QUADRATURE_STEP = 1.0 / 5.0
+SHARED_B_QUADRATURE_HALF_WIDTH = 3.3
 _LOG_HALF = -math.log(2.0)
 _EULER_GAMMA = 0.5772156649015329
 
@@ -148,11 +152,11 @@ def kumaraswamy_kl_divergence_with_shared_b(a_p: th.Tensor, a_q: th.Tensor, b: t
     -(digamma(b + 1) + gamma_Euler) / a_p in closed form. Only the last expectation is a quadrature, over the same
     quantiles as ``kumaraswamy_kl_divergence``; its integrand vanishes when a_q = a_p, so a small KL keeps its
     relative precision, and the nodes depend on the target's a_p and b alone, so only one term per node carries a
-    gradient (a_q). About 4x faster than the general quadrature (forward and backward).
+    gradient (a_q).
 
     :return: Element-wise KL, broadcast shape of the parameters, in their dtype.
     """
-    log_one_minus_u_np, weights_np = _tanh_sinh_unit_interval(QUADRATURE_STEP, QUADRATURE_HALF_WIDTH)
+    log_one_minus_u_np, weights_np = _tanh_sinh_unit_interval(SHARED_B_QUADRATURE_STEP, SHARED_B_QUADRATURE_HALF_WIDTH)
     log_one_minus_u = th.as_tensor(log_one_minus_u_np, dtype=th.float64, device=a_p.device)
     weights = th.as_tensor(weights_np, dtype=th.float64, device=a_p.device)
     a_p64, a_q64, b64 = (t.to(th.float64) for t in (a_p, a_q, b))
