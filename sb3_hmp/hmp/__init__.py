@@ -1,4 +1,4 @@
 from sb3_hmp.hmp.hmp import HMP
-from sb3_hmp.hmp.policies import HMPPolicy, MlpPolicy, MultiInputPolicy
+from sb3_hmp.hmp.policies import CnnPolicy, HMPPolicy, MlpPolicy, MultiInputPolicy
 
-__all__ = ["HMP", "HMPPolicy", "MlpPolicy", "MultiInputPolicy"]
+__all__ = ["HMP", "CnnPolicy", "HMPPolicy", "MlpPolicy", "MultiInputPolicy"]

@@ -54,14 +54,6 @@ def _check_keywords(name: str, given: dict[str, Any] | None, target: Callable[..
 def _check_policy(policy: Any, policy_aliases: dict[str, type]) -> type:
     """:return: The policy class that ``policy`` names or is."""
     if isinstance(policy, str):
-        if policy == "CnnPolicy":
-            _fail(
-                "policy",
-                "'CnnPolicy' is not provided",
-                "For image observations pass 'MlpPolicy' with a CNN features extractor, e.g. policy_kwargs=dict("
-                "features_extractor_class=stable_baselines3.common.torch_layers.NatureCNN), or 'MultiInputPolicy' for "
-                "Dict observations with image keys.",
-            )
         if policy not in policy_aliases:
             _fail("policy", f"is unknown: {policy!r}", f"Use one of {sorted(policy_aliases)} or an HMPPolicy subclass.")
         return policy_aliases[policy]

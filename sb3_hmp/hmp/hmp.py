@@ -38,7 +38,8 @@ from sb3_hmp.common.numerical_guards import check_duals, check_finite_tensor
 from sb3_hmp.common.retrace import retrace_targets
 from sb3_hmp.hmp.argument_checks import check_sb3_arguments
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
-from sb3_hmp.hmp.policies import HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy, MultiInputPolicy
+from sb3_hmp.hmp.critic import ActionSetCritic
+from sb3_hmp.hmp.policies import CnnPolicy, HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy, MultiInputPolicy
 
 SelfHMP = TypeVar("SelfHMP", bound="HMP")
 
@@ -126,10 +127,16 @@ class HMP(OffPolicyAlgorithm):
     :param _init_setup_model: Whether or not to build the network at the creation of the instance.
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy, "MultiInputPolicy": MultiInputPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
     policy: HMPPolicy
     actor: MixtureActor
     actor_target: MixtureActor
+    critic: ActionSetCritic
+    critic_target: ActionSetCritic
     replay_buffer: RetraceReplayBuffer
 
     def __init__(
@@ -303,9 +310,9 @@ class HMP(OffPolicyAlgorithm):
             and len(observation_space.shape or ()) == 3
         ):
             raise ValueError(
-                "HMP: image observations need a CNN features extractor: pass policy_kwargs=dict(features_extractor_class="
-                "stable_baselines3.common.torch_layers.NatureCNN) or your own BaseFeaturesExtractor with 'MlpPolicy' "
-                "(HMP has no 'CnnPolicy'). To feed the raw pixels to an MLP, pass features_extractor_class=FlattenExtractor."
+                "HMP: image observations need a CNN features extractor: pass policy='CnnPolicy' (SB3's NatureCNN, as for "
+                "SAC), or your own BaseFeaturesExtractor as policy_kwargs=dict(features_extractor_class=...). To feed the "
+                "raw pixels to an MLP, pass features_extractor_class=FlattenExtractor."
             )
 
     def _setup_model(self) -> None:
@@ -450,8 +457,8 @@ class HMP(OffPolicyAlgorithm):
         self, observations: PyTorchObs, actions: th.Tensor, next_observations: PyTorchObs
     ) -> tuple[MixtureDistribution, th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """
-        Everything the targets need, with one pass of the target actor and one of the target critic over the states
-        and next states together (fewer, larger matmuls are faster on CPU).
+        Everything the targets need, with one pass of the target actor over the states and next states together
+        (fewer, larger matmuls are faster on CPU), and the target critic's state features once per state.
 
         :param observations: s_t, shape [B*T, *obs_shape] (per key for Dict observations).
         :param actions: Stored behaviour actions a_t, shape [B*T, D].
@@ -464,21 +471,14 @@ class HMP(OffPolicyAlgorithm):
         def concatenate(first: th.Tensor, second: th.Tensor) -> th.Tensor:
             return th.cat([first, second])
 
-        def with_repeated_next(current: th.Tensor, following: th.Tensor) -> th.Tensor:
-            # s_t, then every s'_t once per sampled action (sample-major, as sampled_actions.flatten(0, 1)).
-            repeated = following.unsqueeze(0).expand(n_samples, *following.shape).flatten(0, 1)
-            return th.cat([current, repeated])
-
         with th.no_grad():
             mixture = self.actor_target(_map_observations(concatenate, observations, next_observations))
             current, following = mixture.split(n_states)
             behaviour_log_probs_target = self.actor_target.log_prob(current, actions.unsqueeze(0)).squeeze(0)
             sampled_actions, _ = self.actor_target.sample(following, n_samples)
-            critic_observations = _map_observations(with_repeated_next, observations, next_observations)
-            critic_actions = th.cat([actions, sampled_actions.flatten(0, 1)]).clamp(-1.0, 1.0)
-            q_values = HMPPolicy.mean_q(self.critic_target(critic_observations, critic_actions))
-            q_at_actions, sampled_q = q_values[:n_states], q_values[n_states:].view(n_samples, n_states)
-        return following, sampled_actions, sampled_q, behaviour_log_probs_target, q_at_actions
+            q_at_actions = self.critic_target.q_values_at_actions(observations, actions.clamp(-1.0, 1.0).unsqueeze(0))
+            sampled_q = self.critic_target.q_values_at_actions(next_observations, sampled_actions.clamp(-1.0, 1.0))
+        return following, sampled_actions, sampled_q, behaviour_log_probs_target, q_at_actions.squeeze(0)
 
     def _critic_targets(
         self, sequences: RetraceSequenceSamples, target_log_probs: th.Tensor, target_q: th.Tensor, sampled_q: th.Tensor

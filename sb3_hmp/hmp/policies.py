@@ -6,9 +6,15 @@ from typing import Any
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
-from stable_baselines3.common.preprocessing import get_action_dim, preprocess_obs
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, create_mlp
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import get_action_dim, is_image_space, preprocess_obs
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    FlattenExtractor,
+    NatureCNN,
+    create_mlp,
+)
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
@@ -24,6 +30,7 @@ from sb3_hmp.hmp.component_specs import (
     make_family,
     resolve_components,
 )
+from sb3_hmp.hmp.critic import ActionSetCritic
 
 # Output layers start near zero so every component starts at its configured initial spread, whatever the state
 # (Acme initializes its policy heads the same way).
@@ -536,9 +543,9 @@ class HMPPolicy(BasePolicy):
             self.normalize_images,
         ).to(self.device)
 
-    def _make_critic(self) -> ContinuousCritic:
+    def _make_critic(self) -> ActionSetCritic:
         features_extractor = self.make_features_extractor()
-        return ContinuousCritic(
+        return ActionSetCritic(
             self.observation_space,
             self.action_space,  # type: ignore[arg-type]
             net_arch=self.critic_net_arch,
@@ -637,15 +644,7 @@ class HMPPolicy(BasePolicy):
         eligible = selector_probs >= self.deterministic_selector_threshold
         eligible[selector_probs.argmax(0), states] = True
 
-        def repeat(observations: th.Tensor) -> th.Tensor:
-            return observations.repeat(n_components, *([1] * (observations.dim() - 1)))
-
-        repeated = (
-            {key: repeat(value) for key, value in observation.items()}
-            if isinstance(observation, dict)
-            else repeat(observation)
-        )
-        q_values = self.mean_q(self.critic(repeated, modes.flatten(0, 1))).view(n_components, n_states)
+        q_values = self.critic.q_values_at_actions(observation, modes)  # [M, B]
         best = q_values.masked_fill(~eligible, -th.inf).argmax(0)
         return modes[best, states], best
 
@@ -738,3 +737,100 @@ class MultiInputPolicy(HMPPolicy):
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
         )
+
+
+class CnnPolicy(HMPPolicy):
+    """
+    ``HMPPolicy`` for image observations, as SB3's ``CnnPolicy`` of SAC: SB3's ``NatureCNN`` (three convolutions and a
+    linear layer to 512 features) feeds the selector and the components, and a second one feeds the critic (HMP gives
+    each its own extractor). The networks get the images channel-first (SB3 wraps an env of channel-last uint8 images in
+    ``VecTransposeImage``) and divided by 255 (``normalize_images=True``); the replay buffer keeps them as uint8. The
+    parameters are those of ``HMPPolicy``.
+
+    :param observation_space: An image Box: uint8 in [0, 255] (any dtype and bounds with ``normalize_images=False``),
+        channel-first once wrapped, each side at least ``MIN_IMAGE_SIDE`` pixels.
+    :param action_space: Action space (a bounded Box).
+    :param lr_schedule: Schedule of the policy learning rate.
+    :raises ValueError: With ``NatureCNN`` as the extractor, for observations it cannot take (SB3 only asserts, or fails
+        inside a convolution for small images).
+    """
+
+    # NatureCNN's convolutions (kernel 8 stride 4, kernel 4 stride 2, kernel 3 stride 1) leave no pixel of a side
+    # shorter than 36 pixels.
+    MIN_IMAGE_SIDE = 36
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] | None = None,
+        components: str | list[dict[str, Any]] = "NKCD",
+        selector: str = "conditional",
+        selector_net_arch: list[int] | None = None,
+        critic_net_arch: list[int] | None = None,
+        critic_activation_fn: type[nn.Module] | None = None,
+        critic_learning_rate: float | None = None,
+        n_critics: int = 1,
+        share_features_extractor: bool = False,
+        ball_radius: float = DEFAULT_BALL_RADIUS,
+        random_components_seed: int | None = None,
+        deterministic_selector_threshold: float = 0.1,
+        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if isinstance(features_extractor_class, type) and issubclass(features_extractor_class, NatureCNN):
+            self.check_image_space(observation_space, normalize_images)
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=net_arch,
+            activation_fn=activation_fn,
+            components=components,
+            selector=selector,
+            selector_net_arch=selector_net_arch,
+            critic_net_arch=critic_net_arch,
+            critic_activation_fn=critic_activation_fn,
+            critic_learning_rate=critic_learning_rate,
+            n_critics=n_critics,
+            share_features_extractor=share_features_extractor,
+            ball_radius=ball_radius,
+            random_components_seed=random_components_seed,
+            deterministic_selector_threshold=deterministic_selector_threshold,
+            features_extractor_class=features_extractor_class,
+            features_extractor_kwargs=features_extractor_kwargs,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+        )
+
+    @classmethod
+    def check_image_space(cls, observation_space: spaces.Space, normalize_images: bool) -> None:
+        """
+        :param observation_space: The space the policy is built for (channel-first, as SB3's wrapper leaves it).
+        :param normalize_images: False skips the uint8 and [0, 255] checks (images already scaled), as SB3 does.
+        :raises ValueError: Unless ``NatureCNN`` can take ``observation_space``, naming the fix.
+        """
+        if not (
+            isinstance(observation_space, spaces.Box)
+            and is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images)
+        ):
+            raise ValueError(
+                "HMP: CnnPolicy (SB3's NatureCNN) needs image observations, a Box of uint8 in [0, 255] of shape "
+                f"(H, W, C) or (C, H, W), got {observation_space}. Use policy='MlpPolicy' for vector observations, "
+                "'MultiInputPolicy' for Dict observations (it gives each image key a NatureCNN), or "
+                "normalize_images=False for images already scaled to floats."
+            )
+        shape = observation_space.shape
+        if min(shape[1:]) < cls.MIN_IMAGE_SIDE:
+            raise ValueError(
+                f"HMP: CnnPolicy (SB3's NatureCNN) needs images of at least {cls.MIN_IMAGE_SIDE} x {cls.MIN_IMAGE_SIDE} "
+                f"pixels, got the shape {shape}, read as (C, H, W): its strided convolutions leave nothing of a smaller side. "
+                "Enlarge the env's images (e.g. gymnasium.wrappers.ResizeObservation(env, (64, 64))), or pass your own "
+                "features_extractor_class."
+            )

@@ -12,6 +12,7 @@ from torch import nn
 from sb3_hmp import HMP
 from sb3_hmp.common.checkpoints import save_checkpoint
 from sb3_hmp.common.model_files import ModelFileError
+from tests.hmp.image_envs import PixelReachEnv
 
 TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arch=[8], critic_net_arch=[16]))
 
@@ -19,8 +20,18 @@ TINY = dict(buffer_size=100, policy_kwargs=dict(components="N", selector_net_arc
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(policy="CnnPolicy"), r"policy 'CnnPolicy' is not provided. .*features_extractor_class=.*NatureCNN"),
-        (dict(policy="SacPolicy"), r"policy is unknown: 'SacPolicy'. Use one of \['MlpPolicy', 'MultiInputPolicy'\]"),
+        (
+            dict(policy="SacPolicy"),
+            r"policy is unknown: 'SacPolicy'. Use one of \['CnnPolicy', 'MlpPolicy', 'MultiInputPolicy'\]",
+        ),
+        (
+            dict(policy="CnnPolicy"),
+            r"CnnPolicy \(SB3's NatureCNN\) needs image observations, .* got Box\(.*\)\. Use policy='MlpPolicy'",
+        ),
+        (
+            dict(policy="CnnPolicy", env=PixelReachEnv(size=32)),
+            r"CnnPolicy \(SB3's NatureCNN\) needs images of at least 36 x 36 pixels, got the shape \(3, 32, 32\)",
+        ),
         (dict(env=None), "env is None, so there are no spaces to build the networks from. Pass an env"),
         (dict(optimize_memory_usage=True), "optimize_memory_usage cannot be True: .* Pass optimize_memory_usage=False"),
         (dict(optimize_memory_usage="no"), "optimize_memory_usage must be True or False"),

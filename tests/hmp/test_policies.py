@@ -32,6 +32,9 @@ class _QuadraticCritic(th.nn.Module):
     def forward(self, observations: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor]:
         return (-((actions - self.peak) ** 2).sum(-1, keepdim=True),)
 
+    def q_values_at_actions(self, observations: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return -((actions - self.peak) ** 2).sum(-1)
+
 
 def _nc2_policy(gaussian_mean: float, gaussian_probability: float, peak: float, threshold: float = 0.1) -> HMPPolicy:
     """NC2 on a 1-D action whose Gaussian has mean ``gaussian_mean`` (std 0.3), whose bang-bang head favours +1, and

@@ -1,0 +1,126 @@
+"""CnnPolicy: HMP on pixel observations with SB3's NatureCNN, uint8 replay storage and image normalization."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.torch_layers import NatureCNN
+
+from sb3_hmp import HMP
+from sb3_hmp.hmp import CnnPolicy
+from tests.hmp.image_envs import PixelReachEnv
+from tests.hmp.toy_envs import ImageEnv, TinyCNN
+
+TINY = dict(learning_starts=50, batch_size=4, sequence_length=4, n_action_samples=4, gradient_steps=1, buffer_size=1000)
+POLICY = dict(components="NC2", net_arch=[32], selector_net_arch=[16], critic_net_arch=[32])
+
+
+def _images(n: int = 8, seed: int = 100) -> np.ndarray:
+    """:return: ``n`` channel-last images of fresh episodes, shape [n, 36, 36, 3]."""
+    env = PixelReachEnv()
+    return np.stack([env.reset(seed=seed + index)[0] for index in range(n)])
+
+
+def test_cnn_policy_learns_stores_uint8_and_predicts_the_same_after_load(tmp_path):
+    model = HMP("CnnPolicy", make_vec_env(PixelReachEnv, seed=0), policy_kwargs=POLICY, seed=0, **TINY)
+    model.learn(300)
+    assert isinstance(model.policy, CnnPolicy) and model._n_updates > 0
+    for network in (model.actor, model.actor_target, model.critic, model.critic_target):
+        assert isinstance(network.features_extractor, NatureCNN)
+    assert model.actor.features_extractor is not model.critic.features_extractor
+
+    # SB3 wraps the channel-last env in VecTransposeImage; the buffer keeps the images as the env made them, in uint8.
+    buffer = model.replay_buffer
+    assert buffer.observations.dtype == buffer.next_observations.dtype == np.uint8
+    assert buffer.observations.shape == (1000, 1, 3, 36, 36)
+    first_image = PixelReachEnv().reset(seed=0)[0]
+    np.testing.assert_array_equal(buffer.observations[0, 0], np.transpose(first_image, (2, 0, 1)))
+    assert set(np.unique(buffer.next_observations[: buffer.pos])) == {0, 255}
+
+    images = _images()
+    expected, _ = model.predict(images, deterministic=True)
+    assert expected.shape == (8, 1) and np.all(np.abs(expected) <= 1.0)
+    channel_first, _ = model.predict(np.transpose(images, (0, 3, 1, 2)), deterministic=True)
+    np.testing.assert_allclose(channel_first, expected, rtol=1e-5, atol=1e-6)
+
+    model.save(tmp_path / "model")
+    without_env = HMP.load(tmp_path / "model")
+    assert isinstance(without_env.policy, CnnPolicy)
+    np.testing.assert_allclose(without_env.predict(images, deterministic=True)[0], expected, rtol=1e-5, atol=1e-6)
+    with_env = HMP.load(tmp_path / "model", env=make_vec_env(PixelReachEnv, seed=1))
+    np.testing.assert_allclose(with_env.predict(images, deterministic=True)[0], expected, rtol=1e-5, atol=1e-6)
+    with_env.learn(60, reset_num_timesteps=False)
+    assert with_env._n_updates > model._n_updates
+    assert with_env.replay_buffer.observations.dtype == np.uint8
+
+
+def test_actor_and_critic_see_images_divided_by_255():
+    model = HMP("CnnPolicy", PixelReachEnv(), policy_kwargs=POLICY, seed=0, **TINY)
+    images = th.as_tensor(np.transpose(_images(4), (0, 3, 1, 2)))
+    scaled = images.float() / 255.0
+    actions = th.linspace(-1.0, 1.0, 4).reshape(4, 1)
+    with th.no_grad():
+        selector = model.actor.selector_net(model.actor.features_extractor(scaled)).log_softmax(-1)
+        q_value = model.critic.q_networks[0](th.cat([model.critic.features_extractor(scaled), actions], dim=1))
+        th.testing.assert_close(model.actor(images).selector_log_probs, selector)
+        th.testing.assert_close(model.critic(images, actions)[0], q_value)
+        # Unscaled pixels give other outputs, so the comparison above tells the scaling apart.
+        unscaled = model.actor.selector_net(model.actor.features_extractor(images.float())).log_softmax(-1)
+        assert not th.allclose(unscaled, selector)
+
+
+def test_mlp_policy_on_images_points_to_cnn_policy():
+    with pytest.raises(ValueError, match=r"^HMP: image observations need a CNN features extractor: pass policy='CnnPolicy'"):
+        HMP("MlpPolicy", PixelReachEnv())
+
+
+def test_cnn_policy_with_its_own_extractor_takes_images_nature_cnn_cannot():
+    # 12 x 12 images are too small for NatureCNN; another extractor given to CnnPolicy is not held to its limits.
+    model = HMP("CnnPolicy", ImageEnv(), policy_kwargs=dict(POLICY, features_extractor_class=TinyCNN), seed=0, **TINY)
+    assert isinstance(model.actor.features_extractor, TinyCNN) and isinstance(model.critic.features_extractor, TinyCNN)
+    action, _ = model.predict(ImageEnv().reset(seed=0)[0], deterministic=True)
+    assert action.shape == (1,)
+
+
+def _mean_return(model: HMP, n_episodes: int = 10, seed: int = 1000) -> float:
+    """:return: The deterministic policy's mean return over ``n_episodes`` fixed episodes."""
+    env = PixelReachEnv()
+    total = 0.0
+    for episode in range(n_episodes):
+        observation, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            action, _ = model.predict(observation, deterministic=True)
+            observation, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+    return total / n_episodes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cnn_policy_learns_to_reach_the_target_from_pixels(seed):
+    # Reference returns on these episodes: doing nothing -14.7, uniform random actions -15.1, moving straight to the
+    # target -1.4.
+    model = HMP(
+        "CnnPolicy",
+        make_vec_env(PixelReachEnv, seed=seed),
+        learning_starts=500,
+        batch_size=16,
+        sequence_length=5,
+        n_action_samples=8,
+        gradient_steps=1,
+        gamma=0.9,
+        buffer_size=20_000,
+        seed=seed,
+        policy_kwargs=dict(components="NC2", net_arch=[64], selector_net_arch=[32], critic_net_arch=[64, 64]),
+    )
+    before = _mean_return(model)
+    model.learn(LEARNING_STEPS)
+    after = _mean_return(model)
+    print(f"PixelReachEnv seed {seed}: deterministic return {before:.2f} -> {after:.2f} in {LEARNING_STEPS} steps")
+    assert after >= LEARNED_RETURN, f"return {after:.2f} after {LEARNING_STEPS} steps (before: {before:.2f})"
+
+
+LEARNING_STEPS = 3000
+LEARNED_RETURN = -6.0

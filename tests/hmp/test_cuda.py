@@ -1,0 +1,46 @@
+"""The training step on a CUDA device: no CPU-only assumption in sampling, scoring, the critic or the duals."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_hmp import HMP
+from tests.float32 import assert_float32_close
+
+pytestmark = [
+    pytest.mark.cuda,
+    pytest.mark.skipif(not th.cuda.is_available(), reason="no CUDA device on this machine"),
+]
+
+
+@pytest.mark.parametrize("components", ["NKCD", "random:4"])
+def test_training_on_cuda_updates_every_network_and_matches_the_cpu_policy_after_a_copy(components, tmp_path):
+    model = HMP(
+        "MlpPolicy",
+        make_vec_env("Pendulum-v1", n_envs=2, seed=0),
+        learning_starts=40,
+        batch_size=8,
+        sequence_length=4,
+        n_action_samples=6,
+        gradient_steps=2,
+        policy_kwargs=dict(components=components, net_arch=[32], critic_net_arch=[32, 32], n_critics=2),
+        device="cuda",
+        seed=0,
+    )
+    before = {name: [p.detach().clone() for p in getattr(model, name).parameters()] for name in ("actor", "critic", "duals")}
+    model.learn(200)
+    assert model._n_updates > 0
+    for name, parameters in before.items():
+        after = list(getattr(model, name).parameters())
+        assert all(p.device.type == "cuda" for p in after), name
+        assert any(not th.equal(a, b) for a, b in zip(parameters, after, strict=True)), f"{name} did not change"
+    assert np.isfinite(model.replay_buffer.behaviour_log_probs[: model.replay_buffer.pos]).all()
+    model.save(tmp_path / "model")
+    on_cpu = HMP.load(tmp_path / "model", device="cpu")
+    observations = np.random.default_rng(0).uniform(-1, 1, (5, 3)).astype(np.float32)
+    # Deterministic actions agree across devices except where a mode choice is a near-tie of Q: compare the modes.
+    with th.no_grad():
+        cuda_modes = model.actor.component_modes(model.actor(th.as_tensor(observations, device="cuda"))).cpu().numpy()
+        cpu_modes = on_cpu.actor.component_modes(on_cpu.actor(th.as_tensor(observations))).numpy()
+    assert_float32_close(cuda_modes, cpu_modes)
