@@ -14,7 +14,7 @@ JOBS ?= 1
 TASKS ?=
 
 .PHONY: install test pytest test-slow lint format check-codestyle type commit-checks clean train-demo \
-	bench-update bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
+	bench-update bench-step bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
 	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-resume results-table plots
 
 # torch is installed first, so the torch range in setup.cfg adds nothing. On this project's CI machines pip finds a
@@ -59,6 +59,11 @@ train-demo:
 
 bench-update:
 	$(PYTHON) scripts/bench_update.py
+
+# Wall-clock ms per env step of HMP NKCD and MPO beside SB3 SAC at their zoo entries, with the gradient step's FLOP
+# floor (docs/performance.md); TASKS overrides the three tasks, BENCH_STEP_ARGS adds options (e.g. --device cuda).
+bench-step:
+	$(PYTHON) scripts/bench_step.py $(if $(TASKS),--tasks $(TASKS)) --out logs/bench_step $(BENCH_STEP_ARGS)
 
 bench-envs:
 	$(PYTHON) scripts/bench_envs.py
