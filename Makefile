@@ -13,7 +13,7 @@ STEPS ?=
 JOBS ?= 1
 TASKS ?=
 
-.PHONY: install test pytest test-slow lint format check-codestyle type commit-checks clean train-demo \
+.PHONY: install test pytest pytest-default-kernels test-cuda test-slow lint format check-codestyle type commit-checks clean train-demo \
 	bench-update bench-step bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
 	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-resume results-table plots
 
@@ -34,6 +34,14 @@ pytest:
 	$(PYTHON) -m pytest -x -q --timeout=900 -n $(TEST_WORKERS) --dist loadgroup --durations=15 tests/
 
 test: install pytest
+
+# The same suite on PyTorch's portable kernels (no AVX2/AVX-512), as another CPU would compute it (docs/reliability.md).
+pytest-default-kernels:
+	ATEN_CPU_CAPABILITY=default $(MAKE) pytest
+
+# Only the tests that need a CUDA device (they skip without one).
+test-cuda:
+	$(PYTHON) -m pytest -q -m cuda tests/
 
 test-slow:
 	$(PYTHON) -m pytest -q -m slow tests/
