@@ -59,7 +59,7 @@ def test_missing_config_file_names_the_flag(tmp_path):
         ({"learning_rate": "cos_1e-3"}, "not a schedule rl-zoo3 knows"),
         ({"n_timesteps": -1}, "n_timesteps must be a positive number"),
         ({"n_envs": 0}, "n_envs must be a positive integer"),
-        ({"policy": "CnnPolicy"}, "MlpPolicy"),
+        ({"policy": "SacPolicy"}, "MlpPolicy"),
         ({"policy_kwargs": "dict(critic_arch=[64])"}, "unknown key 'critic_arch'. Did you mean 'critic_net_arch'"),
         ({"policy_kwargs": "dict(components='NC3')"}, r"policy_kwargs\.components: 'NC3' is not a known preset"),
         ({"policy_kwargs": "dict(components=[{'type': 'gaussian', 'std': 1}])"}, "does not take"),
