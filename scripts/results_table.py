@@ -3,15 +3,20 @@ The side-by-side results table of docs/results.md: copies the small files of fin
 arguments, configuration and the training time; not the models) into a results folder, so that the table and the
 curves can be redrawn from the repository, then writes the table, with the published anchors beside each task, between
 the ``<!-- results-table -->`` markers of the document, and draws the learning curves with scripts/plot_results.py.
+Between the ``<!-- time-to-return-table -->`` markers, where the document has them, it writes when each run's
+evaluation first reached 0.9 x SAC's final return on its task, in env steps and in minutes of training.
+Without ``-f`` it redraws both tables from the results folder alone.
 
 Usage: python scripts/results_table.py [-f logs/results-dmc] [--results docs/results] [--doc docs/results.md]
 """
 
 import argparse
+import csv
 import json
 import shutil
 import subprocess
 import sys
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +33,8 @@ PUBLISHED_AT_100K = {
     "sb3_hmp/dmc-reacher-hard-v0": {"MPO": 136},
 }
 BEGIN, END = "<!-- results-table -->", "<!-- /results-table -->"
+TIME_BEGIN, TIME_END = "<!-- time-to-return-table -->", "<!-- /time-to-return-table -->"
+THRESHOLD_FRACTION = 0.9  # of SAC's final return on the task
 COPIED_FILES = (
     "evaluations.npz",
     "*/args.yml",
@@ -101,20 +108,221 @@ def table(records: list[RunRecord]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def check_markers(document: Path) -> str:
+def time_to_return(
+    timesteps: np.ndarray, mean_returns: np.ndarray, threshold: float, clock_steps: np.ndarray, clock_s: np.ndarray
+) -> tuple[int | None, float]:
+    """
+    When a run's evaluation mean first reaches ``threshold``.
+
+    :param timesteps: Env steps of each evaluation.
+    :param mean_returns: Mean evaluation return at each of them.
+    :param threshold: The return to reach.
+    :param clock_steps: Env steps at which the training time is known, increasing.
+    :param clock_s: Training seconds at each of them; linear in env steps in between.
+    :return: The env steps of the first evaluation at or above ``threshold`` and the training seconds there, or
+        ``(None, nan)`` if no evaluation reaches it; the seconds are NaN where the clock does not reach that step.
+    """
+    reached = np.flatnonzero(np.asarray(mean_returns) >= threshold)
+    if len(reached) == 0:
+        return None, float("nan")
+    steps = int(timesteps[reached[0]])
+    if len(clock_steps) == 0 or not clock_steps[0] <= steps <= clock_steps[-1]:
+        return steps, float("nan")
+    return steps, float(np.interp(steps, clock_steps, clock_s))
+
+
+def read_monitor(run_folder: Path) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """
+    :return: The run's ``0.monitor.csv``: its ``t_start`` (Unix time), the env steps at the end of each episode
+        and the seconds since ``t_start`` there (the monitor's ``t``); None without a monitor file or episodes.
+    """
+    monitor = run_folder / "0.monitor.csv"
+    if not monitor.is_file():
+        return None
+    with monitor.open() as file:
+        t_start = float(json.loads(file.readline().lstrip("#"))["t_start"])
+        rows = list(csv.DictReader(file))
+    if not rows:
+        return None
+    steps = np.cumsum([int(row["l"]) for row in rows])
+    return t_start, steps, np.array([float(row["t"]) for row in rows])
+
+
+def read_resumes(run_folder: Path) -> list[dict]:
+    """:return: The run's ``resumes.json`` (checkpoint steps, checkpoint time, time resumed), empty if not resumed."""
+    resumes = run_folder / "resumes.json"
+    return list(json.loads(resumes.read_text())) if resumes.is_file() else []
+
+
+def training_clock(record: RunRecord) -> tuple[np.ndarray, np.ndarray, bool]:
+    """
+    The run's training time against its env steps.
+
+    From ``0.monitor.csv``: the seconds from the run's start to the end of each training episode (the evaluations
+    before it included), less the pauses of a resumed run (each resume's ``resumed_at - checkpoint_time``, as
+    ``wall_time.json`` counts them) from the episodes after its checkpoint. Without a monitor: ``wall_time.json``'s
+    total, spread linearly over the env steps.
+
+    :return: Env steps, training seconds at each (from 0 at step 0), and whether they are the linear spread.
+    """
+    monitor = read_monitor(record.path)
+    if monitor is None:
+        if not np.isfinite(record.wall_time_s):
+            return np.array([]), np.array([]), True
+        return np.array([0.0, float(record.timesteps[-1])]), np.array([0.0, record.wall_time_s]), True
+    _, steps, seconds = monitor
+    for resume in read_resumes(record.path):
+        pause = float(resume["resumed_at"]) - float(resume["checkpoint_time"])
+        seconds = np.where(steps > int(resume["checkpoint_steps"]), seconds - pause, seconds)
+    return np.concatenate([[0.0], steps]), np.concatenate([[0.0], seconds]), False
+
+
+def running_spans(record: RunRecord) -> list[tuple[float, float]]:
+    """
+    :return: The Unix times the run was training, from its monitor's ``t_start`` to its last episode, split at each
+        resume (stopped at its checkpoint's time, going on at ``resumed_at``); empty without a monitor.
+    """
+    monitor = read_monitor(record.path)
+    if monitor is None:
+        return []
+    t_start, _, seconds = monitor
+    begin, spans = t_start, []
+    for resume in sorted(read_resumes(record.path), key=lambda resume: float(resume["resumed_at"])):
+        spans.append((begin, float(resume["checkpoint_time"])))
+        begin = float(resume["resumed_at"])
+    spans.append((begin, t_start + float(seconds[-1])))
+    return spans
+
+
+def sessions(spans: list[list[tuple[float, float]]]) -> list[int | None]:
+    """
+    Group runs that trained side by side: two runs are in one session if some of their spans overlap, and sessions
+    chain (a run overlapping two others joins their sessions).
+
+    :param spans: Each run's ``(start, end)`` times.
+    :return: Each run's session, numbered 0, 1, ... by start time; None for a run without spans.
+    """
+    group = list(range(len(spans)))
+
+    def root(run: int) -> int:
+        while group[run] != run:
+            run = group[run]
+        return run
+
+    for first in range(len(spans)):
+        for second in range(first + 1, len(spans)):
+            if any(a < d and c < b for a, b in spans[first] for c, d in spans[second]):
+                group[root(second)] = root(first)
+    starts: dict[int, float] = {}
+    for run, run_spans in enumerate(spans):
+        if run_spans:
+            starts[root(run)] = min(starts.get(root(run), np.inf), min(start for start, _ in run_spans))
+    number = {group_root: index for index, group_root in enumerate(sorted(starts, key=lambda r: starts[r]))}
+    return [number[root(run)] if run_spans else None for run, run_spans in enumerate(spans)]
+
+
+def utc(time_s: float, fmt: str) -> str:
+    """:return: The Unix time ``time_s`` as UTC in ``fmt``."""
+    return datetime.fromtimestamp(time_s, tz=timezone.utc).strftime(fmt)
+
+
+def time_to_return_table(records: list[RunRecord]) -> str:
+    """
+    :return: Per run, the env steps and training minutes at which its evaluation mean first reached 0.9 x the final
+        return of its task's SAC run (the mean of the finals if several), with the session it trained in, and a note.
+    """
+    all_spans = [running_spans(record) for record in records]
+    session_of = sessions(all_spans)
+    session_span: dict[int, tuple[float, float]] = {}
+    for session, spans in zip(session_of, all_spans, strict=True):
+        if session is not None:
+            begin, end = session_span.get(session, (np.inf, -np.inf))
+            session_span[session] = (min(begin, spans[0][0]), max(end, spans[-1][1]))
+
+    def session_label(session: int | None) -> str:
+        if session is None:
+            return "unknown"
+        begin, end = session_span[session]
+        same_day = utc(begin, "%Y-%m-%d") == utc(end, "%Y-%m-%d")
+        return f"{session + 1}: {utc(begin, '%Y-%m-%d %H:%M')} to {utc(end, '%H:%M' if same_day else '%m-%d %H:%M')}"
+
+    lines = [
+        "| task | threshold | learner | gradient steps per env step | seed | session (UTC) | env steps to threshold "
+        "| minutes to threshold |",
+        "|---|---|---|---:|---:|---|---:|---:|",
+    ]
+    interpolated = 0
+    order = sorted(
+        range(len(records)),
+        key=lambda i: (records[i].env_id, records[i].algo, records[i].updates_per_env_step, records[i].seed),
+    )
+    for index in order:
+        record = records[index]
+        task = record.env_id.removeprefix("sb3_hmp/dmc-").removesuffix("-v0")
+        sac = [other for other in records if other.algo == "sac" and other.env_id == record.env_id]
+        if not sac:
+            threshold_cell, steps_cell, minutes_cell = "no SAC run", "", ""
+        else:
+            final = float(np.mean([other.mean_returns[-1] for other in sac]))
+            threshold = THRESHOLD_FRACTION * final
+            seeds = ", ".join(str(other.seed) for other in sac)
+            finals = "final" if len(sac) == 1 else "mean of the finals"
+            threshold_cell = (
+                f"{threshold:.0f} = {THRESHOLD_FRACTION:g} x {final:.0f} (SAC seed{'s' * (len(sac) > 1)} {seeds}, {finals})"
+            )
+            clock_steps, clock_s, linear = training_clock(record)
+            steps, seconds = time_to_return(record.timesteps, record.mean_returns, threshold, clock_steps, clock_s)
+            if steps is None:
+                steps_cell, minutes_cell = f"not reached (best {record.mean_returns.max():.0f})", ""
+            else:
+                steps_cell = str(steps)
+                if not np.isfinite(seconds):
+                    minutes_cell = "unknown"
+                else:
+                    interpolated += linear
+                    minutes_cell = f"{'≈' * linear}{seconds / 60:.0f}"
+        lines.append(
+            f"| {task} | {threshold_cell} | {record.algo} | {record.updates_per_env_step:g} | {record.seed} "
+            f"| {session_label(session_of[index])} | {steps_cell} | {minutes_cell} |"
+        )
+    resumed = sum(bool(read_resumes(record.path)) for record in records)
+    note = (
+        "\nThe env steps are those of the first evaluation whose mean reaches the threshold. The minutes are the run's "
+        "training time at the end of its training episode that ends at that step (`0.monitor.csv`'s `t`, seconds from "
+        "the run's start; the time of the earlier evaluations counts, that of the evaluation at that step does not)"
+        + (
+            f"; the {resumed} resumed run{'s' * (resumed != 1)} (`resumes.json`) count without the time they lay stopped "
+            "(resumed at minus the checkpoint's time, as `wall_time.json` does)"
+            if resumed
+            else ""
+        )
+        + (
+            f"; ≈ marks {interpolated} run{'s' * (interpolated != 1)} without a monitor file, whose `wall_time.json` total "
+            "is spread linearly over its env steps"
+            if interpolated
+            else ""
+        )
+        + ". Runs of one session trained at overlapping times (from the monitor's start time to its last episode, split "
+        "at resumes), side by side where they ran on one machine; wall-clock minutes compare only within a session, "
+        "and even there the runs overlapped with different neighbours for parts of their time.\n"
+    )
+    return "\n".join(lines) + "\n" + note
+
+
+def check_markers(document: Path, begin: str = BEGIN, end: str = END) -> str:
     """:return: The document's text, once it is known to hold the table markers."""
     content = document.read_text() if document.is_file() else ""
-    if BEGIN not in content or END not in content:
-        raise SystemExit(f"results_table: {document} has no {BEGIN} ... {END} markers; add them where the table goes.")
+    if begin not in content or end not in content:
+        raise SystemExit(f"results_table: {document} has no {begin} ... {end} markers; add them where the table goes.")
     return content
 
 
-def write_between_markers(document: Path, text: str) -> None:
-    """Replace what lies between the table markers of ``document`` with ``text``."""
-    content = check_markers(document)
-    head, rest = content.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    document.write_text(f"{head}{BEGIN}\n{text}{END}{tail}")
+def write_between_markers(document: Path, text: str, begin: str = BEGIN, end: str = END) -> None:
+    """Replace what lies between the ``begin`` and ``end`` markers of ``document`` with ``text``."""
+    content = check_markers(document, begin, end)
+    head, rest = content.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    document.write_text(f"{head}{begin}\n{text}{end}{tail}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -133,6 +341,8 @@ def main(argv: list[str] | None = None) -> int:
     if not records:
         parser.error(f"no runs with evaluations under {args.results}; run `make benchmark-results` first.")
     write_between_markers(args.doc, table(records))
+    if TIME_BEGIN in args.doc.read_text() and TIME_END in args.doc.read_text():
+        write_between_markers(args.doc, time_to_return_table(records), TIME_BEGIN, TIME_END)
     if not args.no_plot:
         plot = [sys.executable, str(Path(__file__).with_name("plot_results.py")), "-f", str(args.results)]
         subprocess.run([*plot, "-o", str(args.results), "--max-component-plots", "0"], check=True)
