@@ -15,7 +15,7 @@ TASKS ?=
 
 .PHONY: install test pytest pytest-default-kernels test-cuda test-slow lint format check-codestyle type commit-checks clean train-demo \
 	bench-update bench-step bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
-	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-resume results-table plots
+	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-robustness benchmark-resume results-table plots
 
 # torch is installed first, so the torch range in setup.cfg adds nothing. On this project's CI machines pip finds a
 # local CPU wheel of 2.13.0; elsewhere plain PyPI gives a CUDA build of several GB, and
@@ -149,6 +149,19 @@ FIG7_ALGOS = hmp_mpo hmp_rhpo hmp_std0.3 hmp_std3.0 hmp_std_mix hmp_arch20 hmp_a
 	hmp_leaky_relu hmp_tanh hmp_act_mix hmp_lr2e-5 hmp_lr2e-3 hmp_lr_mix
 benchmark-fig7:
 	$(BENCHMARK) --algos $(FIG7_ALGOS) --tasks $(or $(TASKS),$(FIGURE_TASKS)) -f logs/fig7
+
+# The paper's robustness claim (issue 24; docs/results.md, "Robustness"): Figure 3's narrow Gaussian, bang-bang head
+# and their mixture, and Figure 7's sigma_ini row (std0.3 is n0.3, std1.0 is mpo), beside SAC on anymal-walk, at
+# 100k env steps with crash-safe checkpoints (ROBUSTNESS_SEEDS, default 0; `make benchmark-resume
+# FOLDER=logs/robustness` continues an interrupted grid). ANYmal first: it is the paper's headline domain.
+ROBUSTNESS_SEEDS ?= 0
+ROBUSTNESS = $(PYTHON) scripts/run_benchmark.py --seeds $(ROBUSTNESS_SEEDS) --jobs $(JOBS) --eval-freq $(EVAL_FREQ) \
+	--eval-episodes $(EVAL_EPISODES) --steps $(or $(STEPS),100000) --checkpoint-freq $(or $(CHECKPOINT_FREQ),10000) \
+	-f logs/robustness
+benchmark-robustness:
+	$(ROBUSTNESS) --algos hmp_nc2 sac hmp_n0.3 hmp_c2 hmp_mpo hmp_std3.0 hmp_std_mix --tasks sb3_hmp/anymal-walk-v0
+	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 hmp_std3.0 hmp_std_mix --tasks sb3_hmp/dmc-finger-spin-v0
+	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 --tasks sb3_hmp/dmc-cartpole-swingup-v0
 
 # Plots and tables of every benchmark folder present (or PLOT_FOLDERS="logs/fig3 ..."), into <folder>/plots/.
 PLOT_FOLDERS ?= $(wildcard logs/benchmark-dmc logs/benchmark-anymal logs/benchmark-metaworld logs/fig3 logs/fig4 \
