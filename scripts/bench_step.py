@@ -44,7 +44,8 @@ from stable_baselines3.common.type_aliases import TrainFreq
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
-import sb3_hmp.envs  # noqa: F401  (registers the sb3_hmp/... ids)
+import sb3_hmp
+import sb3_hmp.envs  # registers the sb3_hmp/... ids
 from sb3_hmp import HMP
 from sb3_hmp.zoo.hyperparams_file import ZOO_KEYS, evaluate_kwargs, find_entry, load_hyperparams_file, validate_hmp_entry
 
@@ -274,12 +275,15 @@ def code_version() -> str:
     :return: The git commit, ``+dirty`` when ``sb3_hmp/`` differs from it, and a hash of the ``sb3_hmp`` sources as
         imported, so that a "before" and an "after" table name the code they measured even in a shared working tree.
     """
+    # The package as imported, which PYTHONPATH can point at another checkout than this script's (a "before" tree).
+    package = Path(sb3_hmp.__file__).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted((ROOT / "sb3_hmp").rglob("*.py")):
+    for path in sorted(package.rglob("*.py")):
         digest.update(path.read_bytes())
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True)
-        status = subprocess.run(["git", "status", "--porcelain", "--", "sb3_hmp"], cwd=ROOT, capture_output=True, text=True)
+        git = functools.partial(subprocess.run, cwd=package.parent, capture_output=True, text=True)
+        commit = git(["git", "rev-parse", "--short", "HEAD"], check=True)
+        status = git(["git", "status", "--porcelain", "--", "sb3_hmp"])
         version = commit.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
     except (OSError, subprocess.CalledProcessError):
         version = "no git"
