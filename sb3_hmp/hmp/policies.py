@@ -2,8 +2,10 @@
 
 import copy
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
@@ -745,12 +747,15 @@ class CnnPolicy(HMPPolicy):
     linear layer to 512 features) feeds the selector and the components, and a second one feeds the critic (HMP gives
     each its own extractor). The networks get the images channel-first (SB3 wraps an env of channel-last uint8 images in
     ``VecTransposeImage``) and divided by 255 (``normalize_images=True``); the replay buffer keeps them as uint8. The
-    parameters are those of ``HMPPolicy``.
+    parameters are those of ``HMPPolicy``, plus ``ortho_init``.
 
     :param observation_space: An image Box: uint8 in [0, 255] (any dtype and bounds with ``normalize_images=False``),
         channel-first once wrapped, each side at least ``MIN_IMAGE_SIDE`` pixels.
     :param action_space: Action space (a bounded Box).
     :param lr_schedule: Schedule of the policy learning rate.
+    :param ortho_init: Initialize the features extractors orthogonally with gain sqrt(2) and zero biases, as SB3's
+        ``ActorCriticPolicy`` (PPO, A2C) does with its ``ortho_init``; SAC's ``CnnPolicy`` keeps PyTorch's default
+        initialization, which False restores. See ``make_features_extractor`` for why.
     :raises ValueError: With ``NatureCNN`` as the extractor, for observations it cannot take (SB3 only asserts, or fails
         inside a convolution for small images).
     """
@@ -782,9 +787,12 @@ class CnnPolicy(HMPPolicy):
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        ortho_init: bool = True,
     ) -> None:
         if isinstance(features_extractor_class, type) and issubclass(features_extractor_class, NatureCNN):
             self.check_image_space(observation_space, normalize_images)
+        # Set before HMPPolicy.__init__, which builds the networks.
+        self.ortho_init = ortho_init
         super().__init__(
             observation_space,
             action_space,
@@ -808,6 +816,25 @@ class CnnPolicy(HMPPolicy):
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
         )
+
+    def make_features_extractor(self) -> BaseFeaturesExtractor:
+        """
+        :return: A new features extractor, orthogonally initialized if ``ortho_init``. At PyTorch's default
+            initialization NatureCNN gives the images of different states nearly the same features (on the images of
+            ``tests/hmp/image_envs.py`` their spread over states is a tenth of their mean, 0.7 to 0.85 of it
+            orthogonally initialized), so the critic's Q-values hardly depend on the action until the CNN has learned
+            to tell states apart, and HMP's policy settles on one constant action meanwhile (there, on seeds 0-2 for
+            3000 env steps; with the orthogonal initialization two of them had learned the task by 2000).
+        """
+        features_extractor = super().make_features_extractor()
+        if self.ortho_init:
+            features_extractor.apply(partial(self.init_weights, gain=np.sqrt(2)))
+        return features_extractor
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(ortho_init=self.ortho_init)
+        return data
 
     @classmethod
     def check_image_space(cls, observation_space: spaces.Space, normalize_images: bool) -> None:

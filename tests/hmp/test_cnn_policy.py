@@ -5,6 +5,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.torch_layers import NatureCNN
+from torch import nn
 
 from sb3_hmp import HMP
 from sb3_hmp.hmp import CnnPolicy
@@ -67,6 +68,22 @@ def test_actor_and_critic_see_images_divided_by_255():
         # Unscaled pixels give other outputs, so the comparison above tells the scaling apart.
         unscaled = model.actor.selector_net(model.actor.features_extractor(images.float())).log_softmax(-1)
         assert not th.allclose(unscaled, selector)
+
+
+@pytest.mark.parametrize("ortho_init", [True, False])
+def test_ortho_init_spreads_the_features_of_different_states_and_is_saved(tmp_path, ortho_init):
+    model = HMP("CnnPolicy", PixelReachEnv(), policy_kwargs=dict(POLICY, ortho_init=ortho_init), seed=0, **TINY)
+    images = th.as_tensor(np.transpose(_images(32), (0, 3, 1, 2))).float() / 255.0
+    for network in (model.actor, model.critic):
+        layers = [module for module in network.features_extractor.modules() if isinstance(module, nn.Conv2d | nn.Linear)]
+        assert all(th.all(layer.bias == 0) for layer in layers) == ortho_init
+        with th.no_grad():
+            features = network.features_extractor(images)
+        # The spread over states relative to the mean: about 1 orthogonally initialized, about 0.1 at PyTorch's default.
+        spread = float(features.std(0).mean() / features.mean())
+        assert spread > 0.5 if ortho_init else spread < 0.3, spread
+    model.save(tmp_path / "model")
+    assert HMP.load(tmp_path / "model").policy.ortho_init is ortho_init
 
 
 def test_mlp_policy_on_images_points_to_cnn_policy():
