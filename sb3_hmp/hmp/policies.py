@@ -823,8 +823,8 @@ class CnnPolicy(HMPPolicy):
             initialization NatureCNN gives the images of different states nearly the same features (on the images of
             ``tests/hmp/image_envs.py`` their spread over states is a tenth of their mean, 0.7 to 0.85 of it
             orthogonally initialized), so the critic's Q-values hardly depend on the action until the CNN has learned
-            to tell states apart, and HMP's policy settles on one constant action meanwhile (there, on seeds 0-2 for
-            3000 env steps; with the orthogonal initialization two of them had learned the task by 2000).
+            to tell states apart, and HMP's policy settles on one constant action meanwhile: there, seeds 0-2 still
+            held one after 3000 env steps, where orthogonally initialized seeds 0 and 1 had learned the task by 2000.
         """
         features_extractor = super().make_features_extractor()
         if self.ortho_init:
