@@ -753,9 +753,9 @@ class CnnPolicy(HMPPolicy):
         channel-first once wrapped, each side at least ``MIN_IMAGE_SIDE`` pixels.
     :param action_space: Action space (a bounded Box).
     :param lr_schedule: Schedule of the policy learning rate.
-    :param ortho_init: Initialize the features extractors orthogonally with gain sqrt(2) and zero biases, as SB3's
-        ``ActorCriticPolicy`` (PPO, A2C) does with its ``ortho_init``; SAC's ``CnnPolicy`` keeps PyTorch's default
-        initialization, which False restores. See ``make_features_extractor`` for why.
+    :param ortho_init: Initialize the features extractors (of any class) orthogonally with gain sqrt(2) and zero
+        biases, as SB3's ``ActorCriticPolicy`` (PPO, A2C) does with its ``ortho_init``; SAC's ``CnnPolicy`` keeps
+        PyTorch's default initialization, which False restores. See ``make_features_extractor`` for why.
     :raises ValueError: With ``NatureCNN`` as the extractor, for observations it cannot take (SB3 only asserts, or fails
         inside a convolution for small images).
     """
@@ -823,8 +823,10 @@ class CnnPolicy(HMPPolicy):
             initialization NatureCNN gives the images of different states nearly the same features (on the images of
             ``tests/hmp/image_envs.py`` their spread over states is a tenth of their mean, 0.7 to 0.85 of it
             orthogonally initialized), so the critic's Q-values hardly depend on the action until the CNN has learned
-            to tell states apart, and HMP's policy settles on one constant action meanwhile: there, seeds 0-2 still
-            held one after 3000 env steps, where orthogonally initialized seeds 0 and 1 had learned the task by 2000.
+            to tell states apart, and HMP's policy settles on one constant action meanwhile. At the settings of the
+            slow learning test in ``tests/hmp/test_cnn_policy.py``, seeds 0-2 returned -18.8, -14.4 and -19.3 after
+            3000 env steps at the default initialization (doing nothing: -14.7), and -2.7, -2.0 and -13.5
+            orthogonally initialized.
         """
         features_extractor = super().make_features_extractor()
         if self.ortho_init:

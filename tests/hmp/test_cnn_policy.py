@@ -122,6 +122,8 @@ def test_cnn_policy_learns_to_reach_the_target_from_pixels():
     # Mean deterministic returns on the evaluation episodes: doing nothing -14.7, uniform random actions -15.1, moving
     # straight to the target -1.4. Some seeds settle on one constant action into a wall before the critic tells
     # actions apart and stay there (measured: seed 2 until 5000 steps), so the median over five seeds is checked.
+    # Measured after 3000 steps, seeds 0-4: -2.70, -2.00, -13.45, -18.81, -2.03 (median -2.70; 11 minutes on a busy
+    # 2-core CPU, about 2.5 minutes of CPU time a seed).
     returns = []
     for seed in LEARNING_SEEDS:
         model = HMP(
