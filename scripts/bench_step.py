@@ -13,8 +13,12 @@ the dense matmuls of the step at the shapes of the built networks (target actor 
 critic on the B*T*(1 + N) state-action pairs, online critic and online actor forward and backward on B*T rows, each
 backward as its two matmuls), run as bare ``th.addmm``/``th.mm`` calls. "x floor" is their ratio.
 
-Usage: ``python scripts/bench_step.py [--tasks ...] [--learners hmp_nkcd hmp_mpo sac] [--warmup-steps 1500]
-[--rounds 3] [--steps-per-round 100] [--device cpu] [--out logs/bench_step]``;
+``--hmp-variants "gradient_steps:1,n_action_samples:10" ...`` adds, for each HMP preset of ``--learners``, a learner
+at its entry with those constructor arguments replaced (the cadences and sample counts that issue 26 weighs), timed in
+the same rounds; its key and label carry the overrides (``hmp_nkcd+gradient_steps:1,n_action_samples:10``).
+
+Usage: ``python scripts/bench_step.py [--tasks ...] [--learners hmp_nkcd hmp_mpo sac] [--hmp-variants ...]
+[--warmup-steps 1500] [--rounds 3] [--steps-per-round 100] [--device cpu] [--out logs/bench_step]``;
 ``python scripts/bench_step.py --profile [--profile-task ...] [--profile-learner hmp_nkcd] [--profile-steps 6]``.
 """
 
@@ -22,6 +26,7 @@ import argparse
 import functools
 import gc
 import hashlib
+import inspect
 import json
 import os
 import platform
@@ -37,6 +42,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import rl_zoo3.utils
 import torch as th
+import yaml
 from stable_baselines3 import SAC
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -142,11 +148,45 @@ def zoo_settings(algo: str, task: str) -> ZooSettings:
     )
 
 
+def parse_variant(variant: str) -> dict[str, Any]:
+    """
+    :param variant: HMP constructor arguments as ``key:value`` pairs joined by commas, e.g.
+        ``"gradient_steps:1,n_action_samples:10"``; values are read as YAML scalars.
+    :return: The arguments.
+    :raises ValueError: For a pair without a colon or a key that ``HMP`` does not take, before any learner is built.
+    """
+    # Scalars only: a variant is one line of a shell command, and the presets already fix the components.
+    accepted = set(inspect.signature(HMP.__init__).parameters) - {"self", "policy", "env", "policy_kwargs"}
+    overrides: dict[str, Any] = {}
+    for pair in variant.split(","):
+        key, colon, value = pair.strip().partition(":")
+        if not colon or not key:
+            raise ValueError(f"--hmp-variants {variant!r}: {pair!r} is not key:value (e.g. gradient_steps:1).")
+        if key not in accepted:
+            raise ValueError(f"--hmp-variants {variant!r}: HMP takes no argument {key!r}; use one of {sorted(accepted)}.")
+        overrides[key] = yaml.safe_load(value)
+    return overrides
+
+
+def split_learner(learner: str) -> tuple[str, dict[str, Any]]:
+    """:return: The base learner of a key (``hmp_nkcd+gradient_steps:1`` -> ``hmp_nkcd``) and its overrides."""
+    base, _, variant = learner.partition("+")
+    return base, parse_variant(variant) if variant else {}
+
+
+def learner_label(learner: str) -> str:
+    """:return: E.g. ``HMP NKCD`` or ``HMP NKCD (gradient_steps 1, n_action_samples 10)``."""
+    base, overrides = split_learner(learner)
+    if not overrides:
+        return LEARNERS[base]
+    return f"{LEARNERS[base]} ({', '.join(f'{key} {value}' for key, value in overrides.items())})"
+
+
 def build_learner(
     learner: str, task: str, learning_starts: int, device: str, seed: int = 0, tiny: bool = False
 ) -> tuple[OffPolicyAlgorithm, list[str]]:
     """
-    :param learner: A key of ``LEARNERS``.
+    :param learner: A key of ``LEARNERS``, for HMP with ``+`` and the overrides of a variant (``split_learner``).
     :param task: Gymnasium id.
     :param learning_starts: Replaces the zoo value, the same for every learner.
     :param device: Torch device of the networks.
@@ -154,9 +194,10 @@ def build_learner(
     :param tiny: Replace networks and batch sizes by ``TINY_HMP`` / ``TINY_SAC`` (tests).
     :return: The model and notes on its settings.
     """
+    learner, overrides = split_learner(learner)
     algo = "sac" if learner == "sac" else "hmp"
     settings = zoo_settings(algo, task)
-    kwargs = {**settings.kwargs, "learning_starts": learning_starts}
+    kwargs = {**settings.kwargs, **overrides, "learning_starts": learning_starts}
     policy_kwargs = dict(kwargs.get("policy_kwargs", {}))
     if learner in PRESETS:
         policy_kwargs["components"] = PRESETS[learner]
@@ -364,7 +405,7 @@ def measure_task(task: str, learners: list[str], arguments: argparse.Namespace, 
             "task": task,
             "action_dim": int(model.action_space.shape[0]),  # type: ignore[index]
             "learner": learner,
-            "label": LEARNERS[learner],
+            "label": learner_label(learner),
             "settings": {
                 "learning_starts": model.learning_starts,
                 "batch_size": model.batch_size,
@@ -485,6 +526,12 @@ def parse_arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", default=DEFAULT_TASKS)
     parser.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=list(LEARNERS))
+    parser.add_argument(
+        "--hmp-variants",
+        nargs="+",
+        default=[],
+        help='HMP arguments per variant, e.g. "gradient_steps:1,n_action_samples:10": one more learner per HMP preset',
+    )
     parser.add_argument("--warmup-steps", type=int, default=1500, help="env steps of learn() before timing")
     parser.add_argument("--learning-starts", type=int, default=500, help="the same for every learner")
     parser.add_argument("--rounds", type=int, default=3)
@@ -501,6 +548,16 @@ def parse_arguments() -> argparse.Namespace:
     parser.add_argument("--profile-steps", type=int, default=6)
     parser.add_argument("--profile-top", type=int, default=15)
     arguments = parser.parse_args()
+    try:
+        for variant in arguments.hmp_variants:
+            parse_variant(variant)
+    except ValueError as error:
+        parser.error(str(error))
+    hmp_presets = [learner for learner in arguments.learners if learner in PRESETS]
+    variants = [f"{preset}+{variant}" for variant in arguments.hmp_variants for preset in hmp_presets]
+    if arguments.hmp_variants and not hmp_presets:
+        parser.error("--hmp-variants needs an HMP preset among --learners (hmp_nkcd or hmp_mpo).")
+    arguments.learners = [*hmp_presets, *variants, *(learner for learner in arguments.learners if learner not in PRESETS)]
     if arguments.warmup_steps <= arguments.learning_starts:
         parser.error(f"--warmup-steps ({arguments.warmup_steps}) must exceed --learning-starts, so that the warm-up trains.")
     if min(arguments.rounds, arguments.steps_per_round, arguments.gradient_steps_per_round, arguments.profile_steps) < 1:

@@ -57,6 +57,8 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict]:
             "--gradient-steps-per-round",
             "2",
             "--tiny",
+            "--hmp-variants",
+            "gradient_steps:1",
             "--out",
             str(out),
         ],
@@ -76,14 +78,20 @@ def test_table_has_a_row_per_learner_and_ratios_are_the_printed_times_divided(ti
     stdout, _ = tiny_run
     assert stdout.startswith("Device cpu; CPU ") and "torch " in stdout and "1 thread(s)" in stdout and "; code " in stdout
     rows = table(stdout, "| task | action dim | learner |")
-    assert [row[:3] for row in rows] == [[TASK, "1", "HMP NKCD"], [TASK, "1", "HMP MPO"], [TASK, "1", "SB3 SAC"]]
-    sac_ms = float(rows[2][3])
-    assert rows[2][4] == "1.00" and rows[2][6:] == ["-", "-"]
+    assert [row[:3] for row in rows] == [
+        [TASK, "1", "HMP NKCD"],
+        [TASK, "1", "HMP MPO"],
+        [TASK, "1", "HMP NKCD (gradient_steps 1)"],
+        [TASK, "1", "HMP MPO (gradient_steps 1)"],
+        [TASK, "1", "SB3 SAC"],
+    ]
+    sac_ms = float(rows[-1][3])
+    assert rows[-1][4] == "1.00" and rows[-1][6:] == ["-", "-"]
     for row in rows:
         ms, ratio, gradient_ms = float(row[3]), float(row[4]), float(row[5])
         assert min(ms, ratio, gradient_ms) > 0
         assert abs(ratio - ms / sac_ms) <= rounding_slack(ratio, ms, sac_ms, 2)
-    for row in rows[:2]:
+    for row in rows[:-1]:
         gradient_ms, floor_ms, x_floor = float(row[5]), float(row[6]), float(row[7])
         assert floor_ms > 0
         assert abs(x_floor - gradient_ms / floor_ms) <= rounding_slack(x_floor, gradient_ms, floor_ms, 1)
@@ -96,7 +104,7 @@ def test_table_has_a_row_per_learner_and_ratios_are_the_printed_times_divided(ti
 def test_json_holds_every_round_and_the_settings_each_learner_ran_with(tiny_run):
     _, content = tiny_run
     records = {record["learner"]: record for record in content["results"]}
-    assert list(records) == ["hmp_nkcd", "hmp_mpo", "sac"]
+    assert list(records) == ["hmp_nkcd", "hmp_mpo", "hmp_nkcd+gradient_steps:1", "hmp_mpo+gradient_steps:1", "sac"]
     sac_median = records["sac"]["env_step_ms_median"]
     for learner, record in records.items():
         assert len(record["env_step_ms"]) == len(record["gradient_step_ms"]) == 2
@@ -114,6 +122,10 @@ def test_json_holds_every_round_and_the_settings_each_learner_ran_with(tiny_run)
     assert records["hmp_nkcd"]["settings"]["policy_kwargs"]["components"] == "NKCD"
     assert records["hmp_mpo"]["settings"]["policy_kwargs"]["components"] == "MPO"
     assert records["sac"]["settings"]["gradient_steps"] == 1 and records["sac"]["notes"] == []
+    # A variant is its preset at the same entry with the named argument replaced.
+    for preset in ("hmp_nkcd", "hmp_mpo"):
+        variant = records[f"{preset}+gradient_steps:1"]["settings"]
+        assert variant["gradient_steps"] == 1 and variant["policy_kwargs"] == records[preset]["settings"]["policy_kwargs"]
 
 
 def test_zoo_settings_reads_the_entries_and_falls_back_to_sac_defaults_with_a_note():
@@ -160,3 +172,31 @@ def test_profile_lists_the_top_ops_by_self_cpu_time_with_their_shares():
     assert times == sorted(times, reverse=True) and times[-1] >= 0
     assert all(row["calls"] > 0 for row in rows) and 0 < sum(row["share"] for row in rows) <= 1 + 1e-9
     assert bench_step.profile_table(rows).count("\n") == 16
+
+
+def test_a_variant_is_the_preset_with_its_arguments_replaced():
+    model, _ = bench_step.build_learner(
+        "hmp_nkcd+gradient_steps:1,n_action_samples:10", "Pendulum-v1", learning_starts=100, device="cpu", tiny=True
+    )
+    assert model.gradient_steps == 1 and model.n_action_samples == 10 and model.learning_starts == 100
+    assert model.policy_kwargs["components"] == "NKCD" and model.batch_size == bench_step.TINY_HMP["batch_size"]
+    assert bench_step.learner_label("hmp_mpo+gradient_steps:1,target_update_interval:50") == (
+        "HMP MPO (gradient_steps 1, target_update_interval 50)"
+    )
+    assert bench_step.learner_label("sac") == "SB3 SAC"
+
+
+@pytest.mark.parametrize(
+    ("variant", "message"),
+    [("gradient_steps=1", "is not key:value"), ("gradient_step:1", "HMP takes no argument 'gradient_step'")],
+)
+def test_a_malformed_variant_is_refused_before_any_learner_is_built(variant, message):
+    result = subprocess.run(
+        [sys.executable, "scripts/bench_step.py", "--tasks", "Pendulum-v1", "--hmp-variants", variant],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 2 and message in result.stderr and "building" not in result.stdout
