@@ -1,5 +1,6 @@
 """Component families against closed forms, numerical integration and brute-force references."""
 
+import itertools
 import math
 
 import numpy as np
@@ -189,6 +190,45 @@ def test_kumaraswamy_log_prob_keeps_its_precision_next_to_the_upper_edge():
         assert family.log_prob(params, th.tensor([[[1.0 - distance]]])).item() == pytest.approx(expected, rel=1e-5)
 
 
+def test_kumaraswamy_log_prob_of_a_batch_matches_the_plain_formula_and_its_gradients():
+    # The M-step's shapes in small: G components (target and decoupled variants) scoring N samples at B states, in
+    # float32, against the density written out per element in float64, values and gradients of a and b.
+    family = KumaraswamyFamily(3)
+    generator = th.Generator().manual_seed(0)
+    n_components, n_samples, n_states = 3, 6, 4
+    a = (MIN_CONCENTRATION + 4.8 * th.rand(n_components, n_states, 3, generator=generator)).requires_grad_()
+    b = (MIN_CONCENTRATION + 4.8 * th.rand(n_components, n_states, 3, generator=generator)).requires_grad_()
+    actions = th.empty(n_samples, n_states, 3).uniform_(-0.999, 0.999, generator=generator)
+    upstream = th.randn(n_components, n_samples, n_states, generator=generator)
+    value = family.log_prob({"a": a, "b": b}, actions)
+    grad_a, grad_b = th.autograd.grad((value * upstream).sum(), [a, b])
+
+    a64, b64 = (t.detach().double().unsqueeze(1).requires_grad_() for t in (a, b))
+    x = (actions.double() + 1.0) / 2.0
+    reference = (a64.log() + b64.log() + (a64 - 1) * x.log() + (b64 - 1) * th.log(1 - x**a64) - math.log(2)).sum(-1)
+    reference_grad_a, reference_grad_b = th.autograd.grad((reference * upstream.double()).sum(), [a64, b64])
+    th.testing.assert_close(value.double(), reference, rtol=1e-5, atol=1e-5)
+    th.testing.assert_close(grad_a.double(), reference_grad_a.squeeze(1), rtol=1e-5, atol=1e-4)
+    th.testing.assert_close(grad_b.double(), reference_grad_b.squeeze(1), rtol=1e-5, atol=1e-4)
+
+
+def test_kumaraswamy_log_prob_scores_each_dimension_of_a_batch_on_its_own():
+    # Interior points, exact edges and points outside the box in one batch: every dimension's score is the one it
+    # gets alone (edges and the floor are checked against mpmath and the constant above).
+    family = KumaraswamyFamily(1)
+    generator = th.Generator().manual_seed(1)
+    a = MIN_CONCENTRATION + 4.8 * th.rand(2, 3, 4, generator=generator)
+    b = MIN_CONCENTRATION + 4.8 * th.rand(2, 3, 4, generator=generator)
+    choices = th.tensor([-1.5, -1.0, -0.3, 0.0, 0.7, 1.0, 2.0])
+    actions = choices[th.randint(0, len(choices), (5, 3, 4), generator=generator)]
+    batched = KumaraswamyFamily(4).log_prob({"a": a, "b": b}, actions)
+    alone = th.zeros(2, 5, 3)
+    for g, n, state, dim in itertools.product(range(2), range(5), range(3), range(4)):
+        params = {"a": a[g : g + 1, state : state + 1, dim : dim + 1], "b": b[g : g + 1, state : state + 1, dim : dim + 1]}
+        alone[g, n, state] += family.log_prob(params, actions[n : n + 1, state : state + 1, dim : dim + 1])[0, 0, 0]
+    th.testing.assert_close(batched, alone, rtol=1e-5, atol=1e-4)
+
+
 @pytest.mark.parametrize("a, b", [(2.0, 3.0), (5.0, 2.0), (1.5, 4.0), (1.2, 1.3)])
 def test_kumaraswamy_density_mode_is_the_density_argmax(a, b):
     grid = np.linspace(1e-5, 1 - 1e-5, 200_001)
@@ -305,6 +345,27 @@ def test_discrete_sampling_frequencies_and_mode(family):
         counts = np.array([(np.abs(values - c) <= family.ball_radius).mean() for c in centres])
         np.testing.assert_allclose(counts, probabilities[dim], atol=0.015)
         assert family.mode(params, 0.1)[0, 0, dim].item() == pytest.approx(centres[probabilities[dim].argmax()])
+
+
+def test_discrete_sampling_follows_every_row_of_a_batch_and_never_draws_an_empty_bin():
+    # Several components and states at once, each row with its own bin probabilities; bins 1 and 3 of the first
+    # dimension are empty (probability exp(-1e4) = 0 in float32).
+    family = CategoricalFamily(2, 5, 0.1)
+    generator = th.Generator().manual_seed(0)
+    logits = th.randn(2, 3, 2, 5, generator=generator) * 2
+    logits[:, :, 0, [1, 3]] = -1e4
+    params = {"logits": logits}
+    n = 40_000
+    th.manual_seed(0)
+    samples = family.sample(params, n)  # [G, N, B, D]
+    centres = np.linspace(-1, 1, 5)
+    probabilities = th.softmax(logits, -1).numpy()
+    counted = np.stack([(np.abs(samples.numpy()[..., None] - c) <= 0.1).mean(1)[..., 0] for c in centres], -1)
+    # Every sample lies in the ball of exactly one bin, and each bin's share is its probability within 5 sigma.
+    np.testing.assert_allclose(counted.sum(-1), 1.0, atol=1e-12)
+    sigma = np.sqrt(probabilities * (1 - probabilities) / n)
+    assert (np.abs(counted - probabilities) <= 5 * sigma + 1e-12).all()
+    assert (counted[:, :, 0, [1, 3]] == 0).all()
 
 
 @pytest.mark.parametrize("family", _discrete_families())

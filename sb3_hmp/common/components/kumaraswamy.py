@@ -165,7 +165,9 @@ def kumaraswamy_kl_divergence_with_shared_b(a_p: th.Tensor, a_q: th.Tensor, b: t
         log_one_minus_x_pow_a_p = log_one_minus_u / b64.detach().unsqueeze(-1)
         a_p_log_x = log1mexp(log_one_minus_x_pow_a_p)
     ratio = (a_q64 / a_p64).unsqueeze(-1)
-    log_ratio_of_tails = ((log_one_minus_x_pow_a_p - log1mexp(ratio * a_p_log_x)) * weights).sum(-1)
+    # One branch of log1mexp where the gradient flows: in float64 its absolute error at x^a_q << 1 is far below the
+    # quadrature's, and it halves the work of the step's costliest Kumaraswamy term.
+    log_ratio_of_tails = ((log_one_minus_x_pow_a_p - th.log(-th.expm1(ratio * a_p_log_x))) * weights).sum(-1)
     mean_log_x = -(th.special.digamma(b64 + 1.0) + _EULER_GAMMA) / a_p64
     kl = (a_p64 / a_q64).log() + (a_p64 - a_q64) * mean_log_x + (b64 - 1.0) * log_ratio_of_tails
     return kl.to(a_p.dtype)
@@ -204,21 +206,31 @@ class KumaraswamyFamily(ComponentFamily):
         return th.full((self.raw_output_dim,), inverse_softplus(spec["init_concentration"] - MIN_CONCENTRATION))
 
     def log_prob(self, params: DistributionParams, actions: th.Tensor) -> th.Tensor:
-        actions = actions.unsqueeze(0)
+        # Everything that depends on the action alone is formed once per sample ([N, B, D]), not per component.
         interior = actions.abs() < 1.0
         # Edges and points outside the box are scored apart: a harmless interior point keeps inf out of the gradient.
         safe = th.where(interior, actions, th.zeros_like(actions))
         # log x from whichever of 1 + y and 1 - y is exact in floating point.
         log_x = th.where(safe < 0.0, ((1.0 + safe) / 2.0).log(), th.log1p(-(1.0 - safe) / 2.0))
-        a, b = params["a"].unsqueeze(1), params["b"].unsqueeze(1)
-        log_density = kumaraswamy_log_prob_from_logs(log_x, a, b) + _LOG_HALF
+        inside = interior.to(actions.dtype)
+        a, b = params["a"], params["b"]  # [G, B, D]
         cell = th.finfo(actions.dtype).eps / 8.0  # the width in x of each edge's rounding cell (class docstring)
         log_mean_density = _LOG_HALF - math.log(cell)
         lower_edge = _log_lower_tail(math.log(cell), a, b) + log_mean_density
         upper_edge = _log_upper_tail(math.log1p(-cell), a, b) + log_mean_density
-        log_density = th.where(interior, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR))
-        log_density = th.where(actions == -1.0, lower_edge, log_density)
-        return th.where(actions == 1.0, upper_edge, log_density).sum(-1)
+        # The terms that are linear in a function of the action, summed over dimensions as one batched matmul: the
+        # constant log a + log b - log 2 and (a - 1) log x inside the box, and each edge's score on its own action.
+        features = th.stack(
+            [inside, inside * log_x, (actions == -1.0).to(actions.dtype), (actions == 1.0).to(actions.dtype)], -1
+        )
+        coefficients = th.stack([a.log() + b.log() + _LOG_HALF, a - 1.0, lower_edge, upper_edge], -1)
+        linear_terms = th.einsum("nbdk,gbdk->gnb", features, coefficients)
+        # (b - 1) log(1 - x^a), the one term that needs every component at every sample. One branch of log1mexp: its
+        # error at x^a << 1 is absolute, below the float resolution of a log-density summed with the terms above.
+        log_one_minus_power = th.log(-th.expm1(a.unsqueeze(1) * log_x))
+        tail_terms = ((b - 1.0).unsqueeze(1) * log_one_minus_power * inside).sum(-1)
+        outside_box = (~(interior | (actions.abs() == 1.0))).sum(-1).to(actions.dtype) * LOG_DENSITY_FLOOR
+        return linear_terms + tail_terms + outside_box
 
     def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
         with th.no_grad():
