@@ -51,6 +51,32 @@ def sample_in_balls(chosen_centres: th.Tensor, radius: float) -> th.Tensor:
     return lower + (upper - lower) * fraction
 
 
+def gather_bins(bin_log_probs: th.Tensor, indices: th.Tensor) -> th.Tensor:
+    """
+    ``bin_log_probs[..., indices]`` element-wise, where ``bin_log_probs`` broadcasts over ``indices`` (one table of bins
+    per state, scored at many sampled actions). The dimensions along which only the indices vary are moved into the
+    gathered axis, so that the gather's backward accumulates into a tensor of the table's own size rather than into
+    an expanded copy of it (N times larger for N samples).
+
+    :param bin_log_probs: Shape [..., K], broadcastable to ``indices.shape`` + [K].
+    :param indices: Bin indices in [0, K), any shape with at least as many dimensions as ``bin_log_probs`` has
+        leading ones.
+    :return: Shape ``indices.shape``.
+    """
+    n_leading = indices.dim() - (bin_log_probs.dim() - 1)
+    table = bin_log_probs.reshape((1,) * n_leading + bin_log_probs.shape)
+    varying = [dim for dim in range(indices.dim()) if table.shape[dim] == 1 and indices.shape[dim] > 1]
+    if not varying:
+        return table.gather(-1, indices.unsqueeze(-1)).squeeze(-1)
+    kept = [dim for dim in range(indices.dim()) if dim not in varying]
+    folded_indices = indices.permute(*kept, *varying).flatten(len(kept))  # [kept..., P]
+    folded_table = table.permute(*kept, *varying, -1).flatten(len(kept), -2)  # [kept..., 1, K]
+    gathered = folded_table.squeeze(-2).gather(-1, folded_indices)
+    unfolded = gathered.unflatten(-1, [indices.shape[dim] for dim in varying])
+    # Back to the order of ``indices``: position i of ``unfolded`` holds dimension (kept + varying)[i].
+    return unfolded.permute(*th.tensor(kept + varying).argsort().tolist())
+
+
 def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th.Tensor, radius: float) -> th.Tensor:
     """
     Per-dimension log of eq. (9), pi(a) = sum_k p_k * 1[a in B_radius(c_k)] / |B_radius(c_k) within [-1, 1]|.
@@ -73,7 +99,7 @@ def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th
         # Disjoint balls: only the nearest centre can contain the action, so a gather replaces the sum over bins.
         nearest = ((actions + 1.0) / spacing).round().long().clamp(0, n_bins - 1)
         shape = th.broadcast_shapes(bin_log_probs.shape[:-1], actions.shape)
-        scores = bin_log_probs.expand(*shape, n_bins).gather(-1, nearest.expand(shape).unsqueeze(-1)).squeeze(-1)
+        scores = gather_bins(bin_log_probs, nearest.expand(shape))
         in_ball = ((actions - centres[nearest]).abs() <= radius) & inside_box
         log_density = scores - log_lengths[nearest]
         return th.where(in_ball, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR))

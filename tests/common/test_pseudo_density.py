@@ -1,11 +1,12 @@
 """Eq. (9) on hand-picked actions, in and out of the support, and sampling from it."""
 
+import itertools
 import math
 
 import pytest
 import torch as th
 
-from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR, bin_centres, log_pseudo_density, sample_in_balls
+from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR, bin_centres, gather_bins, log_pseudo_density, sample_in_balls
 
 PROBABILITIES = th.tensor([0.1, 0.2, 0.3, 0.15, 0.25], dtype=th.float64)  # bins at -1, -0.5, 0, 0.5, 1
 
@@ -132,3 +133,33 @@ def test_samples_in_balls_follow_the_pseudo_density(n_bins):
     expected = th.where(expected < 1e-3 * samples.numel() * 1e-8, th.zeros_like(expected), expected)
     standard_error = expected.sqrt().clamp(min=1.0)
     assert ((counts - expected).abs() <= 5 * standard_error).all()
+
+
+@pytest.mark.parametrize(
+    "table_shape, index_shape",
+    [
+        ((3, 1, 4, 2, 5), (3, 6, 4, 2)),  # components x 1 x states x dims: the M-step's shapes
+        ((1, 4, 2, 5), (6, 4, 2)),  # one fewer leading dimension than the indices
+        ((4, 2, 5), (4, 2)),  # nothing to broadcast
+        ((3, 1, 4, 1, 5), (3, 6, 4, 2)),  # two broadcast dimensions, not next to each other
+    ],
+)
+def test_gather_bins_picks_each_index_and_accumulates_its_gradient_into_the_table(table_shape, index_shape):
+    generator = th.Generator().manual_seed(0)
+    table = th.randn(table_shape, generator=generator, dtype=th.float64, requires_grad=True)
+    indices = th.randint(0, table_shape[-1], index_shape, generator=generator)
+    upstream = th.randn(index_shape, generator=generator, dtype=th.float64)
+    gathered = gather_bins(table, indices)
+    (gathered * upstream).sum().backward()
+    # Brute force: every element of the output looks up its own bin, and d/d table sums the upstream gradients of
+    # every element that looked a bin up.
+    padded_shape = (1,) * (len(index_shape) - len(table_shape) + 1) + table_shape
+    table_values = table.detach().reshape(padded_shape)
+    expected = th.zeros(index_shape, dtype=th.float64)
+    expected_gradient = th.zeros(padded_shape, dtype=th.float64)
+    for position in itertools.product(*(range(size) for size in index_shape)):
+        source = tuple(0 if padded_shape[dim] == 1 else coordinate for dim, coordinate in enumerate(position))
+        expected[position] = table_values[(*source, indices[position])]
+        expected_gradient[(*source, indices[position])] += upstream[position]
+    assert th.equal(gathered, expected)
+    th.testing.assert_close(table.grad, expected_gradient.reshape(table_shape), rtol=1e-12, atol=1e-12)

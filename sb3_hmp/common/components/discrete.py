@@ -4,7 +4,6 @@ from abc import abstractmethod
 from typing import ClassVar
 
 import torch as th
-from torch.distributions import Categorical
 
 from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
 from sb3_hmp.common.mixture import categorical_kl_divergence
@@ -46,7 +45,12 @@ class DiscreteFamily(ComponentFamily):
     def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
         with th.no_grad():
             bin_log_probs = self.bin_log_probs(params)
-            indices = Categorical(logits=bin_log_probs, validate_args=False).sample((n_samples,))  # [N, G, B, D]
+            # Inverse CDF: the bin is the number of cumulative probabilities below a uniform draw. torch's Categorical
+            # samples one row at a time (multinomial), 10x slower at a step's [320 x 12, 5] rows. The last bin takes
+            # whatever float rounding leaves above the cumulative sum.
+            cumulative = bin_log_probs.exp().cumsum(-1)[..., :-1]  # [G, B, D, K - 1]
+            uniforms = th.rand((n_samples, *cumulative.shape[:-1], 1), dtype=cumulative.dtype, device=cumulative.device)
+            indices = (uniforms > cumulative).sum(-1)  # [N, G, B, D]
             return sample_in_balls(self.centres(bin_log_probs)[indices], self.ball_radius).transpose(0, 1)
 
     def mode(self, params: DistributionParams, edge_width: float = 0.0) -> th.Tensor:
