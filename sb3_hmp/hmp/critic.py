@@ -31,6 +31,10 @@ class ActionSetCritic(ContinuousCritic):
             input_layer = q_net[0]
             assert isinstance(input_layer, nn.Linear)
             state_part = F.linear(features, input_layer.weight[:, :n_features], input_layer.bias)
-            hidden = state_part + F.linear(actions, input_layer.weight[:, n_features:])
-            values.append(q_net[1:](hidden).squeeze(-1))
+            # In place, where autograd allows it: at [N * S, 256] a freshly allocated output costs more than the add
+            # or the ReLU itself (measured 2-3x on one CPU thread).
+            hidden = F.linear(actions, input_layer.weight[:, n_features:]).add_(state_part)
+            for layer in q_net[1:]:
+                hidden = hidden.relu_() if isinstance(layer, nn.ReLU) else layer(hidden)
+            values.append(hidden.squeeze(-1))
         return th.stack(values).mean(0)

@@ -59,6 +59,32 @@ def test_q_values_at_actions_equal_the_critic_on_repeated_states(env_kind, n_cri
     th.testing.assert_close(actual, expected, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("activation", [th.nn.ReLU, th.nn.Tanh])
+def test_q_values_at_actions_keep_the_critics_gradients(activation):
+    # The input layer's add and the ReLUs run in place: with autograd on, the gradients must still be those of the
+    # plain computation (and a critic with another activation takes the same path through its own modules).
+    model = HMP(
+        "MlpPolicy",
+        make_vec_env(QuadraticBowlEnv, seed=0),
+        learning_starts=20,
+        batch_size=4,
+        sequence_length=4,
+        n_action_samples=6,
+        policy_kwargs=dict(components="NKCD", net_arch=[16], critic_net_arch=[32, 32], critic_activation_fn=activation),
+        seed=0,
+    )
+    generator = th.Generator().manual_seed(2)
+    observations = th.randn(16, *model.observation_space.shape, generator=generator)
+    actions = th.rand(7, 16, model.actor.action_dim, generator=generator) * 2 - 1
+    upstream = th.randn(7, 16, generator=generator)
+    assert sum(isinstance(layer, activation) for layer in model.critic.q_networks[0]) == 2
+    parameters = list(model.critic.parameters())
+    expected = th.autograd.grad((repeated_state_q_values(model.critic, observations, actions) * upstream).sum(), parameters)
+    actual = th.autograd.grad((model.critic.q_values_at_actions(observations, actions) * upstream).sum(), parameters)
+    for actual_gradient, expected_gradient in zip(actual, expected, strict=True):
+        th.testing.assert_close(actual_gradient, expected_gradient, rtol=1e-5, atol=1e-5)
+
+
 def test_target_evaluations_equal_the_plain_repeated_state_computation():
     model = model_for("box", 2).learn(80)
     sequences = model.replay_buffer.sample_sequences(4, 4)
