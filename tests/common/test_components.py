@@ -9,6 +9,7 @@ import torch as th
 from scipy import integrate
 
 from sb3_hmp.common.components import CategoricalFamily, DiscreteGaussianFamily, GaussianFamily, KumaraswamyFamily
+from sb3_hmp.common.components.discrete import normalize_bin_logits
 from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION, kumaraswamy_density_mode, kumaraswamy_kl_divergence
 from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR
 
@@ -345,6 +346,20 @@ def test_discrete_sampling_frequencies_and_mode(family):
         counts = np.array([(np.abs(values - c) <= family.ball_radius).mean() for c in centres])
         np.testing.assert_allclose(counts, probabilities[dim], atol=0.015)
         assert family.mode(params, 0.1)[0, 0, dim].item() == pytest.approx(centres[probabilities[dim].argmax()])
+
+
+def test_bin_logits_are_normalized_as_log_softmax_does_in_value_and_gradient():
+    generator = th.Generator().manual_seed(0)
+    logits = th.randn(3, 4, 2, 5, generator=generator) * 30
+    logits[0, 0, 0, 1] = -1e4  # an empty bin
+    logits.requires_grad_()
+    upstream = th.randn(3, 4, 2, 5, generator=generator)
+    actual = normalize_bin_logits(logits)
+    expected = th.nn.functional.log_softmax(logits, -1)
+    th.testing.assert_close(actual, expected, rtol=1e-5, atol=1e-5)
+    (actual_gradient,) = th.autograd.grad((actual * upstream).sum(), logits)
+    (expected_gradient,) = th.autograd.grad((expected * upstream).sum(), logits)
+    th.testing.assert_close(actual_gradient, expected_gradient, rtol=1e-5, atol=1e-5)
 
 
 def test_discrete_sampling_follows_every_row_of_a_batch_and_never_draws_an_empty_bin():

@@ -5,7 +5,7 @@ from typing import ClassVar
 import torch as th
 
 from sb3_hmp.common.components.base import DistributionParams
-from sb3_hmp.common.components.discrete import DiscreteFamily
+from sb3_hmp.common.components.discrete import DiscreteFamily, normalize_bin_logits
 
 
 class CategoricalFamily(DiscreteFamily):
@@ -21,4 +21,4 @@ class CategoricalFamily(DiscreteFamily):
         return {"logits": raw.unflatten(-1, (self.action_dim, self.n_bins))}
 
     def bin_log_probs(self, params: DistributionParams) -> th.Tensor:
-        return params["logits"].log_softmax(-1)
+        return normalize_bin_logits(params["logits"])

@@ -10,6 +10,15 @@ from sb3_hmp.common.mixture import categorical_kl_divergence
 from sb3_hmp.common.pseudo_density import bin_centres, log_pseudo_density, sample_in_balls
 
 
+def normalize_bin_logits(logits: th.Tensor) -> th.Tensor:
+    """
+    :param logits: Unnormalized log-probabilities of the bins, shape [..., K].
+    :return: ``logits.log_softmax(-1)``, through ``logsumexp``: torch's log_softmax over a last dimension of 2-9 bins
+        took 2-5x longer here (at [320, 12, 5], one CPU thread).
+    """
+    return logits - logits.logsumexp(-1, keepdim=True)
+
+
 class DiscreteFamily(ComponentFamily):
     """
     Independent categorical distributions per action dimension over ``n_bins`` centres evenly spaced on [-1, 1].

@@ -5,7 +5,7 @@ from typing import ClassVar
 import torch as th
 
 from sb3_hmp.common.components.base import DistributionParams, mean_and_std, mean_and_std_initial_bias
-from sb3_hmp.common.components.discrete import DiscreteFamily
+from sb3_hmp.common.components.discrete import DiscreteFamily, normalize_bin_logits
 
 MIN_STD = 1e-3
 
@@ -31,4 +31,4 @@ class DiscreteGaussianFamily(DiscreteFamily):
     def bin_log_probs(self, params: DistributionParams) -> th.Tensor:
         mean, std = params["mean"].unsqueeze(-1), params["std"].unsqueeze(-1)
         logits = -0.5 * ((self.centres(mean) - mean) / std) ** 2
-        return logits.log_softmax(-1)
+        return normalize_bin_logits(logits)
