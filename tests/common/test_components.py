@@ -31,6 +31,22 @@ def test_gaussian_log_prob_matches_closed_form():
     assert family.log_prob(params, actions).item() == pytest.approx(expected, rel=1e-10)
 
 
+def test_gaussian_log_prob_of_a_batch_matches_torch_normal_and_its_gradients():
+    family = GaussianFamily(4)
+    generator = th.Generator().manual_seed(0)
+    mean = th.randn(3, 5, 4, generator=generator).requires_grad_()
+    std = (0.05 + 2 * th.rand(3, 5, 4, generator=generator)).requires_grad_()
+    actions = 2 * th.randn(7, 5, 4, generator=generator)
+    upstream = th.randn(3, 7, 5, generator=generator)
+    actual = family.log_prob({"mean": mean, "std": std}, actions)
+    expected = th.distributions.Normal(mean.unsqueeze(1), std.unsqueeze(1)).log_prob(actions).sum(-1)
+    th.testing.assert_close(actual, expected, rtol=1e-5, atol=1e-5)
+    actual_gradients = th.autograd.grad((actual * upstream).sum(), [mean, std])
+    expected_gradients = th.autograd.grad((expected * upstream).sum(), [mean, std])
+    for actual_gradient, expected_gradient in zip(actual_gradients, expected_gradients, strict=True):
+        th.testing.assert_close(actual_gradient, expected_gradient, rtol=1e-5, atol=1e-5)
+
+
 def test_gaussian_initial_std():
     family = GaussianFamily(3)
     bias = family.initial_raw_bias({"init_std": 0.3})

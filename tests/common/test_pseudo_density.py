@@ -6,7 +6,14 @@ import math
 import pytest
 import torch as th
 
-from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR, bin_centres, gather_bins, log_pseudo_density, sample_in_balls
+from sb3_hmp.common.pseudo_density import (
+    LOG_DENSITY_FLOOR,
+    bin_centres,
+    gather_bins,
+    log_pseudo_density,
+    sample_in_balls,
+    summed_log_pseudo_density,
+)
 
 PROBABILITIES = th.tensor([0.1, 0.2, 0.3, 0.15, 0.25], dtype=th.float64)  # bins at -1, -0.5, 0, 0.5, 1
 
@@ -163,3 +170,29 @@ def test_gather_bins_picks_each_index_and_accumulates_its_gradient_into_the_tabl
         expected_gradient[(*source, indices[position])] += upstream[position]
     assert th.equal(gathered, expected)
     th.testing.assert_close(table.grad, expected_gradient.reshape(table_shape), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("n_bins", [2, 5, 21])  # 21 bins at radius 0.1 overlap
+def test_summed_pseudo_density_of_a_batch_is_the_term_by_term_sum_over_dimensions(n_bins):
+    # Components x samples x states x dimensions, with actions inside balls, between them, on the box's edges and
+    # beyond it: each component's score is the sum over dimensions of eq. (9) term by term (the floor where an action
+    # lies in no ball), and so is its gradient.
+    generator = th.Generator().manual_seed(n_bins)
+    n_components, n_samples, n_states, n_dims = 2, 4, 3, 2
+    logits = th.randn(n_components, 1, n_states, n_dims, n_bins, generator=generator, requires_grad=True)
+    centres = bin_centres(n_bins)
+    choices = th.cat([centres + 0.05, centres - 0.08, th.tensor([-1.0, 1.0, 1.3, -2.0, 0.45, -0.33])])
+    actions = choices[th.randint(0, len(choices), (n_samples, n_states, n_dims), generator=generator)]
+    upstream = th.randn(n_components, n_samples, n_states, generator=generator)
+    value = summed_log_pseudo_density(logits.log_softmax(-1), actions, centres, 0.1)
+    (gradient,) = th.autograd.grad((value * upstream).sum(), logits)
+
+    reference_logits = logits.detach().double().requires_grad_(True)
+    reference = th.zeros(n_components, n_samples, n_states, dtype=th.float64)
+    for g, n, state, dim in itertools.product(range(n_components), range(n_samples), range(n_states), range(n_dims)):
+        action = actions[n, state, dim].item()
+        term = _reference_log_pseudo_density(reference_logits[g, 0, state, dim], action, n_bins, 0.1)
+        reference[g, n, state] += term if abs(action) <= 1.0 and th.isfinite(term) else LOG_DENSITY_FLOOR
+    (reference_gradient,) = th.autograd.grad((reference * upstream.double()).sum(), reference_logits)
+    th.testing.assert_close(value.double(), reference, rtol=1e-5, atol=1e-4)
+    th.testing.assert_close(gradient.double(), reference_gradient, rtol=1e-5, atol=1e-5)

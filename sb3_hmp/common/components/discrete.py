@@ -7,7 +7,7 @@ import torch as th
 
 from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
 from sb3_hmp.common.mixture import categorical_kl_divergence
-from sb3_hmp.common.pseudo_density import bin_centres, log_pseudo_density, sample_in_balls
+from sb3_hmp.common.pseudo_density import bin_centres, lookup, sample_in_balls, summed_log_pseudo_density
 
 
 def normalize_bin_logits(logits: th.Tensor) -> th.Tensor:
@@ -49,7 +49,7 @@ class DiscreteFamily(ComponentFamily):
 
     def log_prob(self, params: DistributionParams, actions: th.Tensor) -> th.Tensor:
         bin_log_probs = self.bin_log_probs(params).unsqueeze(1)  # [G, 1, B, D, K]
-        return log_pseudo_density(bin_log_probs, actions, self.centres(bin_log_probs), self.ball_radius).sum(-1)
+        return summed_log_pseudo_density(bin_log_probs, actions, self.centres(bin_log_probs), self.ball_radius)
 
     def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
         with th.no_grad():
@@ -60,12 +60,12 @@ class DiscreteFamily(ComponentFamily):
             cumulative = bin_log_probs.exp().cumsum(-1)[..., :-1]  # [G, B, D, K - 1]
             uniforms = th.rand((n_samples, *cumulative.shape[:-1], 1), dtype=cumulative.dtype, device=cumulative.device)
             indices = (uniforms > cumulative).sum(-1)  # [N, G, B, D]
-            return sample_in_balls(self.centres(bin_log_probs)[indices], self.ball_radius).transpose(0, 1)
+            return sample_in_balls(lookup(self.centres(bin_log_probs), indices), self.ball_radius).transpose(0, 1)
 
     def mode(self, params: DistributionParams, edge_width: float = 0.0) -> th.Tensor:
         # Bins are atoms of probability already: the most likely one is the mode, whatever the edge width.
         bin_log_probs = self.bin_log_probs(params)
-        return self.centres(bin_log_probs)[bin_log_probs.argmax(-1)]
+        return lookup(self.centres(bin_log_probs), bin_log_probs.argmax(-1))
 
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
         return categorical_kl_divergence(self.bin_log_probs(params_p), self.bin_log_probs(params_q))

@@ -1,5 +1,6 @@
 """Diagonal Gaussian controllers with decoupled mean and standard deviation."""
 
+import math
 from typing import ClassVar
 
 import torch as th
@@ -15,6 +16,7 @@ from sb3_hmp.common.components.base import (
 from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS
 
 MIN_STD = 1e-4
+_HALF_LOG_TWO_PI = 0.5 * math.log(2.0 * math.pi)
 
 
 class GaussianFamily(ComponentFamily):
@@ -42,9 +44,12 @@ class GaussianFamily(ComponentFamily):
         return Normal(params["mean"], params["std"], validate_args=False)
 
     def log_prob(self, params: DistributionParams, actions: th.Tensor) -> th.Tensor:
-        # [G, 1, B, D] against [N, B, D]
+        # [G, 1, B, D] against [N, B, D]. Normal.log_prob is the same formula, but it broadcasts log(std) and the
+        # constant over all N samples before the sum over dimensions; summed per state first, the M-step's decoupled
+        # log-probs at [3, 20, 320, 12] take half the element-wise work.
         mean, std = params["mean"].unsqueeze(1), params["std"].unsqueeze(1)
-        return Normal(mean, std, validate_args=False).log_prob(actions.unsqueeze(0)).sum(-1)
+        squared_distance = ((actions - mean) / std).square().sum(-1)
+        return -0.5 * squared_distance - std.log().sum(-1) - self.action_dim * _HALF_LOG_TWO_PI
 
     def sample(self, params: DistributionParams, n_samples: int) -> th.Tensor:
         with th.no_grad():
