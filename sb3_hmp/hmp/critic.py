@@ -34,7 +34,7 @@ class ActionSetCritic(ContinuousCritic):
             # In place, where autograd allows it: at [N * S, 256] a freshly allocated output costs more than the add
             # or the ReLU itself (measured 2-3x on one CPU thread).
             hidden = F.linear(actions, input_layer.weight[:, n_features:]).add_(state_part)
-            for layer in q_net[1:]:
+            for layer in list(q_net)[1:]:
                 hidden = hidden.relu_() if isinstance(layer, nn.ReLU) else layer(hidden)
             values.append(hidden.squeeze(-1))
         return th.stack(values).mean(0)
