@@ -15,7 +15,8 @@ TASKS ?=
 
 .PHONY: install test pytest pytest-default-kernels test-cuda test-slow lint format check-codestyle type commit-checks clean train-demo \
 	bench-update bench-step bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
-	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-robustness benchmark-resume results-table plots
+	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-robustness benchmark-resume results-table \
+	robustness-table plots
 
 # torch is installed first, so the torch range in setup.cfg adds nothing. On this project's CI machines pip finds a
 # local CPU wheel of 2.13.0; elsewhere plain PyPI gives a CUDA build of several GB, and
@@ -162,6 +163,10 @@ benchmark-robustness:
 	$(ROBUSTNESS) --algos hmp_nc2 sac hmp_n0.3 hmp_c2 hmp_mpo hmp_std3.0 hmp_std_mix --tasks sb3_hmp/anymal-walk-v0
 	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 hmp_std3.0 hmp_std_mix --tasks sb3_hmp/dmc-finger-spin-v0
 	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 --tasks sb3_hmp/dmc-cartpole-swingup-v0
+# The grid's tables in docs/results.md ("Robustness") and its small files in docs/results/robustness/ (without -f, the
+# script redraws the tables from those files alone).
+robustness-table:
+	$(PYTHON) scripts/robustness_table.py -f logs/robustness
 
 # Plots and tables of every benchmark folder present (or PLOT_FOLDERS="logs/fig3 ..."), into <folder>/plots/.
 PLOT_FOLDERS ?= $(wildcard logs/benchmark-dmc logs/benchmark-anymal logs/benchmark-metaworld logs/fig3 logs/fig4 \

@@ -1,0 +1,270 @@
+"""
+Issue 24's robustness tables: does a mixture keep the strength of its best member when another member fails?
+
+For each task of ``make benchmark-robustness``'s grid, one row per run: final and best evaluation return, the area
+under the curve (the mean of the evaluations), for ANYmal the episode length and forward speed of the final
+deterministic policy (falling is a failure even at a return near zero), and for the mixtures the selector's
+activation per component at 10k, 50k and 100k env steps, read from the run's own training log. Below each table,
+every mixture beside its members: the ratio to the best member's final return, the members that fail (final return
+below 0.5 x the best member's; on ANYmal also falling before the episode ends or walking slower than 0.3 m/s), and
+whether the mixture ends above the midpoint between each failing member and the best one.
+
+With ``-f``, the small files of every run under the log folder (evaluations, monitor, configuration, training time)
+are copied to ``--results``, with ``selector_activation.json`` from the run's stdout logs and, for a finished ANYmal
+run, ``final_policy.json`` (``--final-episodes`` deterministic episodes of the final model on evaluation seed 123).
+Without it, the tables are redrawn from ``--results`` alone. They go between the ``<!-- robustness-table -->``
+markers of ``--doc``.
+
+Usage: python scripts/robustness_table.py [-f logs/robustness] [--results docs/results/robustness]
+    [--doc docs/results.md] [--final-episodes 5]
+"""
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import results_table
+import training_log
+
+from sb3_hmp.zoo.results import RunRecord, find_runs
+
+BEGIN, END = "<!-- robustness-table -->", "<!-- /robustness-table -->"
+# Each mixture of the grid and its members. Figure 7's sigma 0.3 and 1.0 learners are the same as hmp_n0.3 and
+# hmp_mpo (zoo_configs/hmp_variants.yml), whose runs stand for them.
+MIXTURES = {"hmp_nc2": ["hmp_n0.3", "hmp_c2"], "hmp_std_mix": ["hmp_n0.3", "hmp_mpo", "hmp_std3.0"]}
+ALIASES = {"hmp_n0.3": "hmp_n0.3 (= hmp_std0.3)", "hmp_mpo": "hmp_mpo (= hmp_std1.0)"}
+ACTIVATION_STEPS = (10_000, 50_000, 100_000)
+SELECTOR_FILE = "selector_activation.json"
+FINAL_POLICY_FILE = "final_policy.json"
+FAILING_FRACTION = 0.5
+MIN_FORWARD_SPEED = 0.3  # m/s: slower than this on ANYmal is a failing member
+FULL_EPISODE = 1000
+EVALUATION_SEED = 123
+
+
+def is_anymal(env_id: str) -> bool:
+    return env_id.startswith("sb3_hmp/anymal")
+
+
+def stdout_logs(log_folder: Path, record: RunRecord) -> list[Path]:
+    """:return: The run's first output and its resumes' (``run_benchmark.py``'s names), in order."""
+    label = f"{record.algo}_{record.env_id.replace('/', '-')}_{record.seed}"
+    first = sorted((log_folder / "stdout").glob(f"[0-9][0-9][0-9]_{label}.log"))
+    resumes = sorted((log_folder / "stdout").glob(f"resume_{label}_*.log"), key=lambda path: int(path.stem.rsplit("_", 1)[1]))
+    return first[-1:] + resumes if first else []
+
+
+def selector_activations(logs: list[Path]) -> dict[str, dict[str, float]]:
+    """
+    :return: ``{step: {component: activation}}`` at each of ``ACTIVATION_STEPS`` the run reached: the last logged
+        ``train/selector_activation`` at or before that step.
+    """
+    if not logs:
+        return {}
+    tables = training_log.join_resumed([path.read_text(errors="replace") for path in logs])
+    prefix = "train/selector_activation/"
+    picked: dict[str, dict[str, float]] = {}
+    for step in ACTIVATION_STEPS:
+        before = [
+            table for table in tables if table["time/total_timesteps"] <= step and any(k.startswith(prefix) for k in table)
+        ]
+        if before and tables[-1]["time/total_timesteps"] >= step - 1000:
+            latest = before[-1]
+            picked[str(step)] = {key[len(prefix) :]: value for key, value in latest.items() if key.startswith(prefix)}
+    return picked
+
+
+def evaluate_final_policy(record: RunRecord, n_episodes: int) -> dict | None:
+    """
+    :return: Episode returns, lengths and mean forward speeds (``info["forward_velocity"]``, m/s) of the final model's
+        deterministic policy on ANYmal, or None without a final model.
+    """
+    if not record.model_path.is_file():
+        return None
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    import sb3_hmp.envs  # noqa: F401  (registers the ids)
+    from sb3_hmp import HMP
+
+    algorithm = SAC if record.algo == "sac" else HMP
+    model = algorithm.load(record.model_path, device="cpu")
+    env = gym.make(record.env_id)
+    returns, lengths, speeds = [], [], []
+    for episode in range(n_episodes):
+        observation, _ = env.reset(seed=EVALUATION_SEED + episode)
+        total, velocities, done = 0.0, [], False
+        while not done:
+            action, _ = model.predict(observation, deterministic=True)
+            observation, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            velocities.append(float(info["forward_velocity"]))
+            done = terminated or truncated
+        returns.append(total)
+        lengths.append(len(velocities))
+        speeds.append(float(np.mean(velocities)))
+    env.close()
+    return {"episodes": n_episodes, "seed": EVALUATION_SEED, "returns": returns, "lengths": lengths, "forward_speeds": speeds}
+
+
+def collect(log_folder: Path, results: Path, final_episodes: int) -> None:
+    """Copy every run's small files to ``results`` with its selector activations and, on ANYmal, its final policy."""
+    records = find_runs([log_folder])
+    for record, target in zip(records, results_table.collect(records, results), strict=True):
+        activations = selector_activations(stdout_logs(log_folder, record))
+        if activations:
+            (target / SELECTOR_FILE).write_text(json.dumps(activations, indent=1) + "\n")
+        if is_anymal(record.env_id) and not (target / FINAL_POLICY_FILE).is_file():
+            final = evaluate_final_policy(record, final_episodes)
+            if final is not None:
+                (target / FINAL_POLICY_FILE).write_text(json.dumps(final, indent=1) + "\n")
+
+
+def read_json(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def run_rows(records: list[RunRecord], target_steps: int) -> list[dict]:
+    """:return: One dict per run with what the tables show."""
+    rows = []
+    for record in records:
+        final = read_json(record.path / FINAL_POLICY_FILE)
+        rows.append(
+            {
+                "record": record,
+                # A finished run has its final model, whose training time a copied run keeps (NaN while running).
+                "finished": int(record.timesteps[-1]) >= target_steps and bool(np.isfinite(record.wall_time_s)),
+                "final": float(record.mean_returns[-1]),
+                "best": float(record.mean_returns.max()),
+                "auc": float(record.mean_returns.mean()),
+                "evaluation_length": float(np.load(record.path / "evaluations.npz")["ep_lengths"][-1].mean()),
+                "final_policy": final,
+                "activations": read_json(record.path / SELECTOR_FILE) or {},
+            }
+        )
+    return rows
+
+
+def fails(row: dict, best_final: float) -> list[str]:
+    """:return: Why a member fails (empty if it does not)."""
+    reasons = []
+    if row["final"] < FAILING_FRACTION * best_final:
+        reasons.append(f"final {row['final']:.0f} < {FAILING_FRACTION} x best {best_final:.0f}")
+    final = row["final_policy"]
+    if is_anymal(row["record"].env_id) and final is not None:
+        if min(final["lengths"]) < FULL_EPISODE:
+            reasons.append(f"falls (shortest episode {min(final['lengths'])} steps)")
+        if np.mean(final["forward_speeds"]) < MIN_FORWARD_SPEED:
+            reasons.append(f"walks at {np.mean(final['forward_speeds']):.2f} m/s < {MIN_FORWARD_SPEED}")
+    return reasons
+
+
+def activation_cell(activations: dict[str, dict[str, float]], step: int) -> str:
+    values = activations.get(str(step))
+    if not values:
+        return ""
+    return " / ".join(f"{name.split('_', 1)[-1]} {value:.2f}" for name, value in values.items())
+
+
+def task_table(env_id: str, rows: list[dict]) -> str:
+    anymal = is_anymal(env_id)
+    header = "| learner | seed | steps | final | best | AUC |"
+    rule = "|---|---:|---:|---:|---:|---:|"
+    if anymal:
+        header += " eval. episode length | final policy: episode lengths | forward speed (m/s) |"
+        rule += "---:|---|---:|"
+    header += " selector at 10k | 50k | 100k |"
+    rule += "---|---|---|"
+    lines = [header, rule]
+    for row in rows:
+        record = row["record"]
+        steps = f"{int(record.timesteps[-1])}" + ("" if row["finished"] else " (running)")
+        cells = [ALIASES.get(record.algo, record.algo), str(record.seed), steps]
+        cells += [f"{row['final']:.1f}", f"{row['best']:.1f}", f"{row['auc']:.1f}"]
+        if anymal:
+            final = row["final_policy"]
+            cells.append(f"{row['evaluation_length']:.0f}")
+            cells.append(" ".join(str(length) for length in final["lengths"]) if final else "")
+            cells.append(f"{np.mean(final['forward_speeds']):.2f}" if final else "")
+        cells += [activation_cell(row["activations"], step) for step in ACTIVATION_STEPS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def mixture_checks(rows: list[dict]) -> list[str]:
+    """:return: One line per finished mixture run whose members have finished runs of the same seed."""
+    finished = {(row["record"].algo, row["record"].seed): row for row in rows if row["finished"]}
+    lines = []
+    for (algo, seed), row in sorted(finished.items()):
+        if algo not in MIXTURES:
+            continue
+        members = {member: finished.get((member, seed)) for member in MIXTURES[algo]}
+        missing = [member for member, member_row in members.items() if member_row is None]
+        if missing:
+            lines.append(f"- {algo}, seed {seed}: members not finished yet ({', '.join(missing)}).")
+            continue
+        finals = {name: member_row["final"] for name, member_row in members.items() if member_row is not None}
+        best_name, worst_name = max(finals, key=finals.__getitem__), min(finals, key=finals.__getitem__)
+        best, worst, mixture = finals[best_name], finals[worst_name], row["final"]
+        ratio = f"{mixture / best:.2f}" if best > 0 else "n/a, the best member's return is not positive"
+        guard = "met" if best > 0 and mixture >= 0.9 * best else "missed"
+        worst_ratio = f" (ratio {mixture / worst:.2f})" if worst > 0 else ""
+        parts = [
+            f"- {algo}, seed {seed}: final {mixture:.1f}; best member {best_name} {best:.1f} (ratio {ratio}; "
+            f"target >= 0.9: {guard}); worst member {worst_name} {worst:.1f}{worst_ratio}"
+        ]
+        for name, member_row in members.items():
+            reasons = fails(member_row, best) if member_row is not None else []
+            if reasons and name != best_name and member_row is not None:
+                midpoint = (member_row["final"] + best) / 2
+                verdict = "above: met" if mixture > midpoint else "not above: missed"
+                parts.append(f"{name} fails ({'; '.join(reasons)}): midpoint {midpoint:.1f}, mixture {verdict}")
+        own = fails(row, best)
+        if own:
+            parts.append(f"the mixture itself: {'; '.join(own)}")
+        lines.append("; ".join(parts) + ".")
+    return lines
+
+
+def document(records: list[RunRecord], target_steps: int) -> str:
+    rows = run_rows(records, target_steps)
+    sections = []
+    for env_id in sorted({row["record"].env_id for row in rows}, key=lambda env_id: (not is_anymal(env_id), env_id)):
+        task_rows = [row for row in rows if row["record"].env_id == env_id]
+        checks = mixture_checks(task_rows)
+        sections.append(f"{env_id}:\n\n{task_table(env_id, task_rows)}" + ("\n\n" + "\n".join(checks) if checks else ""))
+    return "\n\n".join(sections) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-f", "--log-folder", type=Path, help="the grid's rl-zoo log folder (logs/robustness)")
+    parser.add_argument("--results", type=Path, default=Path("docs/results/robustness"), help="where the small files go")
+    parser.add_argument("--doc", type=Path, default=Path("docs/results.md"))
+    parser.add_argument("--final-episodes", type=int, default=5, help="deterministic episodes of a final ANYmal model")
+    parser.add_argument("--steps", type=int, default=100_000, help="the grid's budget: a run short of it is running")
+    args = parser.parse_args(argv)
+    if args.final_episodes < 1:
+        parser.error(f"--final-episodes must be positive, got {args.final_episodes}.")
+    if args.log_folder is not None and not (args.log_folder / "stdout").is_dir():
+        parser.error(f"{args.log_folder} is not a run_benchmark.py log folder (no stdout/ inside); use -f logs/robustness.")
+    results_table.check_markers(args.doc, BEGIN, END)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    if args.log_folder is not None:
+        collect(args.log_folder, args.results, args.final_episodes)
+    records = find_runs([args.results])
+    if not records:
+        parser.error(f"no runs under {args.results}; pass -f with the grid's log folder.")
+    text = document(records, args.steps)
+    results_table.write_between_markers(args.doc, text, BEGIN, END)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

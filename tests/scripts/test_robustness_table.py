@@ -1,0 +1,117 @@
+"""scripts/robustness_table.py: final, best and AUC per run, selector activations from the logs, the mixture checks."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("robustness_table", ROOT / "scripts" / "robustness_table.py")
+assert spec is not None and spec.loader is not None
+robustness_table = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(robustness_table)
+
+FINGER = "sb3_hmp/dmc-finger-spin-v0"
+ANYMAL = "sb3_hmp/anymal-walk-v0"
+
+
+def make_run(logs: Path, algo: str, env_id: str, returns: list[float], seed: int = 0, finished: bool = True) -> Path:
+    """A run folder as rl-zoo leaves it, with one evaluation per 50k steps (each the mean of two episodes)."""
+    name = env_id.replace("/", "-")
+    run = logs / algo / f"{name}_1"
+    (run / name).mkdir(parents=True)
+    timesteps = 50_000 * np.arange(1, len(returns) + 1)
+    results = np.array([[value - 1.0, value + 1.0] for value in returns])
+    np.savez(run / "evaluations.npz", timesteps=timesteps, results=results, ep_lengths=np.full_like(results, 1000))
+    (run / name / "args.yml").write_text(yaml.dump({"env": env_id, "seed": seed}))
+    (run / name / "config.yml").write_text(yaml.dump({"gradient_steps": 1}))
+    (run / "0.monitor.csv").write_text(f'#{{"t_start": 0.0, "env_id": "{env_id}"}}\nr,l,t\n')
+    if finished:
+        (run / f"{name}.zip").write_bytes(b"model")
+    return run
+
+
+def sb3_table(steps: int, activations: dict[str, float]) -> str:
+    rows = [f"|    total_timesteps | {steps} |"] + [f"|    selector_activation/{k} | {v} |" for k, v in activations.items()]
+    return "\n".join(["-" * 20, "| time/ |  |", rows[0], "| train/ |  |", *rows[1:], "-" * 20])
+
+
+def test_tables_give_final_best_auc_and_the_activations_logged_by_each_step(tmp_path):
+    logs = tmp_path / "logs"
+    make_run(logs, "hmp_nc2", FINGER, [100.0, 500.0])
+    (logs / "stdout").mkdir()
+    log = "\n".join(
+        [
+            sb3_table(9_000, {"0_gaussian": 0.9, "1_categorical": 0.1}),
+            sb3_table(10_000, {"0_gaussian": 0.8, "1_categorical": 0.2}),
+            sb3_table(49_000, {"0_gaussian": 0.3, "1_categorical": 0.7}),
+            sb3_table(100_000, {"0_gaussian": 0.6, "1_categorical": 0.4}),
+        ]
+    )
+    (logs / "stdout" / f"000_hmp_nc2_{FINGER.replace('/', '-')}_0.log").write_text(log)
+    document = tmp_path / "results.md"
+    document.write_text(f"# R\n\n{robustness_table.BEGIN}\nold\n{robustness_table.END}\n")
+    results = tmp_path / "results"
+
+    assert robustness_table.main(["-f", str(logs), "--results", str(results), "--doc", str(document)]) == 0
+
+    text = document.read_text()
+    assert "old" not in text
+    # final 500, best 500, AUC the mean of 100 and 500; at 50k the last table at or before it (49k).
+    assert (
+        "| hmp_nc2 | 0 | 100000 | 500.0 | 500.0 | 300.0 | gaussian 0.80 / categorical 0.20 | "
+        "gaussian 0.30 / categorical 0.70 | gaussian 0.60 / categorical 0.40 |" in text
+    )
+    saved = json.loads((results / "hmp_nc2" / f"{FINGER.replace('/', '-')}_1" / robustness_table.SELECTOR_FILE).read_text())
+    assert saved["50000"] == {"0_gaussian": 0.3, "1_categorical": 0.7}
+    assert not list(results.rglob("*.zip"))
+
+
+def test_a_mixture_is_checked_against_its_best_member_and_the_midpoint_of_a_failing_one(tmp_path):
+    results = tmp_path / "results"
+    make_run(results, "hmp_nc2", FINGER, [300.0, 560.0])
+    make_run(results, "hmp_n0.3", FINGER, [300.0, 600.0])
+    make_run(results, "hmp_c2", FINGER, [50.0, 200.0])  # below 0.5 x 600: fails
+    make_run(results, "hmp_std_mix", FINGER, [100.0, 350.0])
+    make_run(results, "hmp_mpo", FINGER, [100.0, 400.0], finished=False)
+    document = tmp_path / "results.md"
+    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+    for run in results.glob("*/*"):  # copied runs keep their training time in a small file, None while running
+        wall_time = None if run.parent.name == "hmp_mpo" else 60.0
+        (run / "wall_time.json").write_text(json.dumps({"wall_time_s": wall_time}))
+
+    assert robustness_table.main(["--results", str(results), "--doc", str(document), "--steps", "100000"]) == 0
+
+    text = document.read_text()
+    # 560 / 600 = 0.93 >= 0.9; the midpoint of 200 and 600 is 400, and 560 lies above it.
+    assert (
+        "- hmp_nc2, seed 0: final 560.0; best member hmp_n0.3 600.0 (ratio 0.93; target >= 0.9: met); worst member "
+        "hmp_c2 200.0 (ratio 2.80); hmp_c2 fails (final 200 < 0.5 x best 600): midpoint 400.0, mixture above: met." in text
+    )
+    # The sigma mixture waits for its members; the unfinished run is listed as running.
+    assert "- hmp_std_mix, seed 0: members not finished yet (hmp_mpo, hmp_std3.0)." in text
+    assert "| hmp_mpo (= hmp_std1.0) | 0 | 100000 | 400.0 |" not in text
+    assert "| hmp_mpo (= hmp_std1.0) | 0 | 100000 (running) | 400.0 | 400.0 | 250.0 |" in text
+
+
+def test_on_anymal_falling_or_walking_slowly_fails_a_member():
+    def row(final: float, lengths: list[int], speeds: list[float]) -> dict:
+        record = robustness_table.RunRecord("hmp_c2", ANYMAL, 0, Path("."), np.array([100_000]), np.array([final]), 1.0)
+        return {"record": record, "final": final, "final_policy": {"lengths": lengths, "forward_speeds": speeds}}
+
+    assert robustness_table.fails(row(90.0, [1000, 1000], [0.6, 0.7]), best_final=100.0) == []
+    assert robustness_table.fails(row(90.0, [1000, 400], [0.6, 0.7]), best_final=100.0) == [
+        "falls (shortest episode 400 steps)"
+    ]
+    assert robustness_table.fails(row(90.0, [1000, 1000], [0.2, 0.3]), best_final=100.0) == ["walks at 0.25 m/s < 0.3"]
+
+
+def test_a_folder_that_is_not_a_grid_is_refused_before_anything_is_written(tmp_path):
+    document = tmp_path / "results.md"
+    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+    with pytest.raises(SystemExit):
+        robustness_table.main(["-f", str(tmp_path / "nowhere"), "--results", str(tmp_path / "r"), "--doc", str(document)])
+    assert not (tmp_path / "r").exists()
