@@ -55,8 +55,8 @@ class RetraceReplayBuffer(ReplayBuffer):
     :param action_space: Action space.
     :param device: PyTorch device.
     :param n_envs: Number of parallel environments.
-    :param optimize_memory_usage: Must be False: a squashed transition's next state is two steps ahead (and a
-        truncation's is the final observation), so it cannot be read from the next row.
+    :param optimize_memory_usage: Must be False: a truncated episode's last transition bootstraps from its final
+        observation, which the next row (the next episode's reset observation) would overwrite.
     :param handle_timeout_termination: Treat TimeLimit truncation as non-terminal (must be True).
     :param squash_steps: Env steps per stored transition (1 disables squashing).
     :param gamma: Discount used to squash rewards.
@@ -77,9 +77,9 @@ class RetraceReplayBuffer(ReplayBuffer):
         name = type(self).__name__
         if optimize_memory_usage:
             raise ValueError(
-                f"{name}: optimize_memory_usage=True is not supported, because a squashed transition's next state is "
-                "two steps ahead (or a truncated episode's final observation), not the next row's observation. Set it "
-                "to False (HMP(optimize_memory_usage=False), the default)."
+                f"{name}: optimize_memory_usage=True is not supported, because a truncated episode's last transition "
+                "bootstraps from its final observation, which the next row (the next episode's reset observation) "
+                "would overwrite. Set it to False (HMP(optimize_memory_usage=False), the default)."
             )
         is_dict_buffer = isinstance(self, DictReplayBuffer)
         if isinstance(observation_space, spaces.Dict) != is_dict_buffer:

@@ -75,9 +75,10 @@ def _check_env_and_memory(env: Any, init_setup_model: bool, optimize_memory_usag
     if optimize_memory_usage:
         _fail(
             "optimize_memory_usage",
-            "cannot be True: the replay buffer stores each next observation apart, because a squashed "
-            "transition's next state is s_t+2 (or the final observation of a truncated episode), not the next row's "
-            "observation",
+            "cannot be True: the replay buffer stores each next observation apart, because a truncated episode's "
+            "transition must bootstrap from its final observation, which the next row (the reset observation of the "
+            "next episode) would overwrite; Retrace needs handle_timeout_termination=True, which SB3 refuses with "
+            "optimize_memory_usage",
             "Pass optimize_memory_usage=False (the default), or a smaller buffer_size to save memory.",
         )
 

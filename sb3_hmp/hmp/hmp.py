@@ -74,8 +74,9 @@ class HMP(OffPolicyAlgorithm):
     Defaults and their sources ("Acme" is Acme's MPO agent and loss, "paper" is the HMP paper, "CPU" marks deviations
     measured on a 2-core laptop-class CPU, see ``docs/performance.md``):
 
-    :param policy: The policy model: ``"MlpPolicy"`` (Box observations) or ``"MultiInputPolicy"`` (Dict
-        observations, SB3's ``CombinedExtractor``), or an ``HMPPolicy`` subclass.
+    :param policy: The policy model: ``"MlpPolicy"`` (Box observations), ``"CnnPolicy"`` (image observations, SB3's
+        ``NatureCNN``) or ``"MultiInputPolicy"`` (Dict observations, SB3's ``CombinedExtractor``), or an ``HMPPolicy``
+        subclass.
     :param env: The environment (a bounded Box action space is required); None only with ``_init_setup_model=False``
         (as ``load`` does).
     :param learning_rate: Policy learning rate, default of components without their own: 2e-4 (paper, alpha_LR^s).
@@ -98,7 +99,8 @@ class HMP(OffPolicyAlgorithm):
         refused: its relabelled goals have no behaviour density for Retrace.
     :param replay_buffer_kwargs: Keyword arguments of the buffer.
     :param optimize_memory_usage: Must be False (SB3's argument; the buffer stores next observations apart, because
-        a squashed transition's next state is two steps ahead).
+        a truncated episode's last transition bootstraps from its final observation, which the next episode's reset
+        observation would overwrite in the next row).
     :param squash_steps: Env steps squashed into one stored transition: 2 (paper); 1 disables squashing.
     :param target_update_interval: Gradient steps between hard copies of the target critic (and of the target policy,
         unless ``target_policy_update_interval`` is given): 100 (Acme).

@@ -16,7 +16,6 @@ import yaml
 
 from sb3_hmp.hmp import HMP
 from sb3_hmp.hmp.component_specs import resolve_components
-from sb3_hmp.hmp.policies import HMPPolicy
 
 # Keys that rl-zoo3's ExperimentManager consumes itself instead of passing them to the algorithm.
 ZOO_KEYS = frozenset(
@@ -44,8 +43,9 @@ def _hmp_defaults() -> dict[str, Any]:
     return {name: parameter.default for name, parameter in parameters.items() if name not in ZOO_SET_ARGUMENTS}
 
 
-def _policy_kwargs_names() -> set[str]:
-    parameters = inspect.signature(HMPPolicy.__init__).parameters
+def _policy_kwargs_names(policy_class: type) -> set[str]:
+    """:return: The keyword arguments of the entry's policy class (CnnPolicy adds ``ortho_init`` to HMPPolicy's)."""
+    parameters = inspect.signature(policy_class.__init__).parameters
     return {name for name in parameters if name not in {"self", "observation_space", "action_space", "lr_schedule"}}
 
 
@@ -178,11 +178,13 @@ def validate_hmp_entry(entry: dict[str, Any], where: str) -> None:
             _check_value(key, value, defaults[key], where)
     if "policy_kwargs" in entry:
         policy_kwargs = evaluate_kwargs(entry["policy_kwargs"], f"{where}.policy_kwargs")
-        names = _policy_kwargs_names()
+        policy_name = entry.get("policy", "MlpPolicy")
+        policy_class = HMP.policy_aliases[policy_name]
+        names = _policy_kwargs_names(policy_class)
         for key in policy_kwargs:
             if key not in names:
                 close = difflib.get_close_matches(key, sorted(names), n=1)
-                hint = f"Did you mean {close[0]!r}?" if close else f"HMPPolicy takes {sorted(names)}."
+                hint = f"Did you mean {close[0]!r}?" if close else f"{policy_name} takes {sorted(names)}."
                 raise ValueError(f"{where}.policy_kwargs: unknown key {key!r}. {hint}")
         if "components" in policy_kwargs:
             try:

@@ -72,6 +72,13 @@ def test_bad_hmp_entries_name_the_field(change, message):
         validate_hmp_entry({**GOOD, **change}, "where")
 
 
+def test_policy_kwargs_are_checked_against_the_entrys_own_policy_class():
+    # CnnPolicy takes ortho_init on top of HMPPolicy's arguments; MlpPolicy does not, and the error names it.
+    validate_hmp_entry({**GOOD, "policy": "CnnPolicy", "policy_kwargs": "dict(ortho_init=False)"}, "where")
+    with pytest.raises(ValueError, match=r"unknown key 'ortho_init'\. MlpPolicy takes"):
+        validate_hmp_entry({**GOOD, "policy": "MlpPolicy", "policy_kwargs": "dict(ortho_init=False)"}, "where")
+
+
 def test_a_missing_n_timesteps_is_reported():
     entry = {key: value for key, value in GOOD.items() if key != "n_timesteps"}
     with pytest.raises(ValueError, match="n_timesteps is missing"):
