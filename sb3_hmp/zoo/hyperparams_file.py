@@ -45,7 +45,7 @@ def _hmp_defaults() -> dict[str, Any]:
 
 def _policy_kwargs_names(policy_class: type) -> set[str]:
     """:return: The keyword arguments of the entry's policy class (CnnPolicy adds ``ortho_init`` to HMPPolicy's)."""
-    parameters = inspect.signature(policy_class.__init__).parameters
+    parameters = inspect.signature(policy_class).parameters
     return {name for name in parameters if name not in {"self", "observation_space", "action_space", "lr_schedule"}}
 
 
