@@ -89,19 +89,29 @@ def collect(records: list[RunRecord], results: Path) -> list[Path]:
     return copied
 
 
+def run_order(record: RunRecord) -> tuple:
+    """:return: The tables' order: task, learner, cadence, action samples (more first), seed."""
+    return (record.env_id, record.algo, record.updates_per_env_step, -(record.action_samples or 0), record.seed)
+
+
+def samples_cell(record: RunRecord) -> str:
+    return "-" if record.action_samples is None else str(record.action_samples)
+
+
 def table(records: list[RunRecord]) -> str:
     """:return: One markdown row per run, grouped by task, with the anchors of its task."""
     lines = [
-        "| task | learner | gradient steps per env step | seed | steps | final return | best return | wall-clock (min) "
-        "| SAC anchor | MPO anchor |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| task | learner | gradient steps per env step | action samples | seed | steps | final return | best return "
+        "| wall-clock (min) | SAC anchor | MPO anchor |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for record in sorted(records, key=lambda r: (r.env_id, r.algo, r.updates_per_env_step, r.seed)):
+    for record in sorted(records, key=run_order):
         anchors = PUBLISHED_AT_100K.get(record.env_id, {})
         task = record.env_id.removeprefix("sb3_hmp/dmc-").removesuffix("-v0")
         minutes = f"{record.wall_time_s / 60:.0f}" if np.isfinite(record.wall_time_s) else "unfinished"
         lines.append(
-            f"| {task} | {record.algo} | {record.updates_per_env_step:g} | {record.seed} | {int(record.timesteps[-1])} "
+            f"| {task} | {record.algo} | {record.updates_per_env_step:g} | {samples_cell(record)} | {record.seed} "
+            f"| {int(record.timesteps[-1])} "
             f"| {record.mean_returns[-1]:.0f} | {record.mean_returns.max():.0f} | {minutes} "
             f"| {anchors.get('SAC', '')} | {anchors.get('MPO', '')} |"
         )
@@ -247,15 +257,12 @@ def time_to_return_table(records: list[RunRecord]) -> str:
         return f"{session + 1}: {utc(begin, '%Y-%m-%d %H:%M')} to {utc(end, '%H:%M' if same_day else '%m-%d %H:%M')}"
 
     lines = [
-        "| task | threshold | learner | gradient steps per env step | seed | session (UTC) | env steps to threshold "
-        "| minutes to threshold |",
-        "|---|---|---|---:|---:|---|---:|---:|",
+        "| task | threshold | learner | gradient steps per env step | action samples | seed | session (UTC) "
+        "| env steps to threshold | minutes to threshold |",
+        "|---|---|---|---:|---:|---:|---|---:|---:|",
     ]
     interpolated = 0
-    order = sorted(
-        range(len(records)),
-        key=lambda i: (records[i].env_id, records[i].algo, records[i].updates_per_env_step, records[i].seed),
-    )
+    order = sorted(range(len(records)), key=lambda i: run_order(records[i]))
     for index in order:
         record = records[index]
         task = record.env_id.removeprefix("sb3_hmp/dmc-").removesuffix("-v0")
@@ -282,7 +289,8 @@ def time_to_return_table(records: list[RunRecord]) -> str:
                     interpolated += linear
                     minutes_cell = f"{'≈' * linear}{seconds / 60:.0f}"
         lines.append(
-            f"| {task} | {threshold_cell} | {record.algo} | {record.updates_per_env_step:g} | {record.seed} "
+            f"| {task} | {threshold_cell} | {record.algo} | {record.updates_per_env_step:g} | {samples_cell(record)} "
+            f"| {record.seed} "
             f"| {session_label(session_of[index])} | {steps_cell} | {minutes_cell} |"
         )
     resumed = sum(bool(read_resumes(record.path)) for record in records)

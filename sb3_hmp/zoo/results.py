@@ -51,6 +51,15 @@ class RunRecord:
         return float(gradient_steps) / float(train_freq)
 
     @property
+    def action_samples(self) -> int | None:
+        """
+        :return: HMP's action samples per state (``n_action_samples``, the other half of a gradient step's cost), or
+            None for an algorithm without them; an argument the configuration leaves out takes the default.
+        """
+        value = self.hyperparams.get("n_action_samples", _constructor_defaults(self.algo).get("n_action_samples"))
+        return None if value is None else int(value)
+
+    @property
     def model_path(self) -> Path:
         """:return: The final model, ``<run>/<env name>.zip`` (the folder may carry a ``-uuid`` suffix)."""
         return self.path / f"{self.env_id.replace('/', '-')}.zip"

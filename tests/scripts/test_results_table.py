@@ -54,9 +54,9 @@ def test_runs_are_copied_without_models_and_tabled_with_their_anchors(tmp_path):
     text = document.read_text()
     assert "old" not in text and text.endswith("\n\nAfter.\n")
     # final = mean of the last evaluation, best = the best mean, 1800 s = 30 min, cartpole's anchors.
-    assert "| cartpole-swingup | hmp_nc2 | 1 | 3 | 20000 | 410 | 410 | 30 | 829 | 792 |" in text
+    assert "| cartpole-swingup | hmp_nc2 | 1 | 20 | 3 | 20000 | 410 | 410 | 30 | 829 | 792 |" in text
     # A run without its final model is kept with its evaluations so far, and said to be unfinished.
-    assert "| cartpole-swingup | sac | 1 | 3 | 20000 | 20 | 55 | unfinished | 829 | 792 |" in text
+    assert "| cartpole-swingup | sac | 1 | - | 3 | 20000 | 20 | 55 | unfinished | 829 | 792 |" in text
 
 
 def test_a_run_of_another_log_folder_with_the_same_name_is_kept_beside_the_first(tmp_path):
@@ -78,8 +78,8 @@ def test_a_run_of_another_log_folder_with_the_same_name_is_kept_beside_the_first
     rows = [line for line in document.read_text().splitlines() if line.startswith("| cartpole-swingup |")]
     # One row per run, with its gradient steps per env step, ordered by it.
     assert rows == [
-        "| cartpole-swingup | hmp_nc2 | 1 | 3 | 20000 | 410 | 410 | 30 | 829 | 792 |",
-        "| cartpole-swingup | hmp_nc2 | 2 | 3 | 20000 | 710 | 710 | 50 | 829 | 792 |",
+        "| cartpole-swingup | hmp_nc2 | 1 | 20 | 3 | 20000 | 410 | 410 | 30 | 829 | 792 |",
+        "| cartpole-swingup | hmp_nc2 | 2 | 20 | 3 | 20000 | 710 | 710 | 50 | 829 | 792 |",
     ]
 
 
@@ -158,8 +158,8 @@ def test_the_time_to_return_table_is_written_between_its_markers(tmp_path):
     assert "stale rows" not in text and text.endswith(f"{results_table.TIME_END}\nAfter.\n")
     # SAC's final is 20, so the threshold is 18; NC2's 110 at 10k reaches it, 600 s = 10 min into its training.
     threshold = "18 = 0.9 x 20 (SAC seed 3, final)"
-    assert f"| cartpole-swingup | {threshold} | hmp_nc2 | 1 | 3 | 1: 2026-12-15 08:34 to 08:59 | 10000 | 10 |" in text
+    assert f"| cartpole-swingup | {threshold} | hmp_nc2 | 1 | 20 | 3 | 1: 2026-12-15 08:34 to 08:59 | 10000 | 10 |" in text
     # SAC's 55 at 10k reaches it too: half of its 20k steps, so about half of its 20 min.
-    assert f"| cartpole-swingup | {threshold} | sac | 1 | 3 | unknown | 10000 | ≈10 |" in text
-    assert f"| cartpole-swingup | {threshold} | hmp_mpo | 1 | 3 | unknown | not reached (best 15) |  |" in text
+    assert f"| cartpole-swingup | {threshold} | sac | 1 | - | 3 | unknown | 10000 | ≈10 |" in text
+    assert f"| cartpole-swingup | {threshold} | hmp_mpo | 1 | 20 | 3 | unknown | not reached (best 15) |  |" in text
     assert "≈ marks 1 run without a monitor file" in text

@@ -66,3 +66,11 @@ def test_final_and_best_are_means_over_each_evaluations_episodes(tmp_path):
     results = ((-1000.0, -800.0), (-500.0, -300.0), (-600.0, -700.0))
     row = summary_table([_run_with_config(tmp_path, "sac", {}, results)]).iloc[0]
     assert (row["timesteps"], row["final_return"], row["best_return"]) == (300, -650.0, -400.0)
+
+
+@pytest.mark.parametrize(
+    "algo, config, expected",
+    [("hmp_nkcd", {"n_action_samples": 10}, 10), ("sac", {"batch_size": 256}, None)],
+)
+def test_the_action_samples_are_read_from_the_runs_configuration(tmp_path, algo, config, expected):
+    assert _run_with_config(tmp_path, algo, config).action_samples == expected
