@@ -153,12 +153,13 @@ benchmark-fig7:
 
 # The paper's robustness claim (issue 24; docs/results.md, "Robustness"): Figure 3's narrow Gaussian, bang-bang head
 # and their mixture, and Figure 7's sigma_ini row (std0.3 is n0.3, std1.0 is mpo), beside SAC on anymal-walk, at
-# 100k env steps with crash-safe checkpoints (ROBUSTNESS_SEEDS, default 0; `make benchmark-resume
-# FOLDER=logs/robustness` continues an interrupted grid). ANYmal first: it is the paper's headline domain.
+# 100k env steps with crash-safe checkpoints (ROBUSTNESS_SEEDS, default 0). The target is re-runnable (--continue): run
+# it again to grow the grid, which skips the finished runs, resumes the interrupted ones from their newest checkpoint
+# and starts the rest. ANYmal first: it is the paper's headline domain.
 ROBUSTNESS_SEEDS ?= 0
 ROBUSTNESS = $(PYTHON) scripts/run_benchmark.py --seeds $(ROBUSTNESS_SEEDS) --jobs $(JOBS) --eval-freq $(EVAL_FREQ) \
 	--eval-episodes $(EVAL_EPISODES) --steps $(or $(STEPS),100000) --checkpoint-freq $(or $(CHECKPOINT_FREQ),10000) \
-	-f logs/robustness
+	--continue -f logs/robustness
 benchmark-robustness:
 	$(ROBUSTNESS) --algos hmp_nc2 sac hmp_n0.3 hmp_c2 hmp_mpo hmp_std3.0 hmp_std_mix --tasks sb3_hmp/anymal-walk-v0
 	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 hmp_std3.0 hmp_std_mix --tasks sb3_hmp/dmc-finger-spin-v0

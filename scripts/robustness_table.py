@@ -52,10 +52,24 @@ def is_anymal(env_id: str) -> bool:
 
 
 def stdout_logs(log_folder: Path, record: RunRecord) -> list[Path]:
-    """:return: The run's first output and its resumes' (``run_benchmark.py``'s names), in order."""
+    """
+    :return: The run's first output (the ``NNN_...log`` of ``run_benchmark.py`` whose rl-zoo "Log path" line names the
+        run folder) and its resumes' (``resume_<algo>_<run folder>_<time>.log``), in order.
+    """
+    run = f"{record.algo}/{record.path.name}"
     label = f"{record.algo}_{record.env_id.replace('/', '-')}_{record.seed}"
-    first = sorted((log_folder / "stdout").glob(f"[0-9][0-9][0-9]_{label}.log"))
-    resumes = sorted((log_folder / "stdout").glob(f"resume_{label}_*.log"), key=lambda path: int(path.stem.rsplit("_", 1)[1]))
+    first = [
+        path
+        for path in sorted((log_folder / "stdout").glob(f"[0-9][0-9][0-9]_{label}*.log"))
+        if any(
+            line.startswith("Log path:") and line.rstrip().endswith(run)
+            for line in path.read_text(errors="replace").splitlines()
+        )
+    ]
+    resumes = sorted(
+        (log_folder / "stdout").glob(f"resume_{record.algo}_{record.path.name}_*.log"),
+        key=lambda path: int(path.stem.rsplit("_", 1)[1]),
+    )
     return first[-1:] + resumes if first else []
 
 

@@ -111,9 +111,12 @@ def make_grid(
     eval_episodes: int = 10,
     extra_args: tuple[str, ...] = (),
     checkpoint_freq: int | None = None,
+    require_free_checkpoints: bool = True,
 ) -> list[TrainRun]:
     """
     All algorithm x task x seed runs, after checking that every config file exists (arguments as in ``TrainRun``).
+    With ``require_free_checkpoints`` False, runs may find earlier checkpoints of theirs (a grid being continued,
+    which checks its runs to start with ``check_checkpoint_folders_are_free``).
 
     :return: The runs, task-major so that one task's comparison finishes first.
     """
@@ -139,21 +142,22 @@ def make_grid(
         for env_id, algo, seed in itertools.product(env_ids, algos, seeds)
     ]
     if checkpoint_freq is not None:
-        _check_checkpoint_folders_are_free(runs)
+        folders = [run.checkpoint_folder for run in runs]
+        repeated = sorted({str(folder) for folder in folders if folders.count(folder) > 1})
+        if repeated:
+            raise ValueError(f"--seeds, --algos or --tasks repeat a run, so its runs would share checkpoints in {repeated}.")
+        if require_free_checkpoints:
+            check_checkpoint_folders_are_free(runs)
     return runs
 
 
-def _check_checkpoint_folders_are_free(runs: list[TrainRun]) -> None:
+def check_checkpoint_folders_are_free(runs: list[TrainRun]) -> None:
     """
-    Refuse a checkpointed grid whose runs would share a checkpoint folder, with each other or with an earlier run of the
-    log folder: a resume would then continue the wrong run. (rl-zoo names a run's folder only once it starts, so the
-    checkpoint folder is named by algorithm, task and seed.)
+    Refuse runs to start whose checkpoint folder holds an earlier run's checkpoints: a resume would then continue the
+    wrong run. (rl-zoo names a run's folder only once it starts, so the checkpoint folder is named by algorithm, task
+    and seed.)
     """
-    folders = [run.checkpoint_folder for run in runs]
-    repeated = sorted({str(folder) for folder in folders if folders.count(folder) > 1})
-    if repeated:
-        raise ValueError(f"--seeds, --algos or --tasks repeat a run, so its runs would share checkpoints in {repeated}.")
-    for folder in folders:
+    for folder in (run.checkpoint_folder for run in runs):
         if folder.is_dir() and any(folder.iterdir()):
             raise ValueError(
                 f"{folder} already holds an earlier run's checkpoints. If that run stopped, continue it with --resume; "

@@ -51,7 +51,11 @@ def test_tables_give_final_best_auc_and_the_activations_logged_by_each_step(tmp_
             sb3_table(100_000, {"0_gaussian": 0.6, "1_categorical": 0.4}),
         ]
     )
-    (logs / "stdout" / f"000_hmp_nc2_{FINGER.replace('/', '-')}_0.log").write_text(log)
+    name = FINGER.replace("/", "-")
+    # The output of an earlier start of the same learner, task and seed, in another run folder, is not this run's.
+    (logs / "stdout" / f"000_hmp_nc2_{name}_0.log").write_text(f"Log path: {logs}/hmp_nc2/{name}_1\n{log}")
+    stale = sb3_table(10_000, {"0_gaussian": 0.5, "1_categorical": 0.5})
+    (logs / "stdout" / f"003_hmp_nc2_{name}_0.log").write_text(f"Log path: {logs}/hmp_nc2/{name}_2\n{stale}")
     document = tmp_path / "results.md"
     document.write_text(f"# R\n\n{robustness_table.BEGIN}\nold\n{robustness_table.END}\n")
     results = tmp_path / "results"
