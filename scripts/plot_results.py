@@ -55,17 +55,23 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
 def group_runs(records: list[RunRecord]) -> dict[str, dict[str, list[RunRecord]]]:
     """
     :return: Runs by task, then by algorithm; an algorithm that ran at more than one cadence gets one group per
-        cadence, ``<algo> x<gradient steps per env step>``, so that runs of different settings are not averaged. The
+        cadence, ``<algo> x<gradient steps per env step>`` (and ``N<action samples>`` where those differ), so that runs
+        of different settings are not averaged. The
         suffix is given on every task once the algorithm ran at two cadences on any, so that each label names the same
         setting on every task and the aggregate over tasks can take it.
     """
     cadences: dict[str, set[float]] = defaultdict(set)
+    sample_counts: dict[str, set[int | None]] = defaultdict(set)
     for record in records:
         cadences[record.algo].add(record.updates_per_env_step)
+        sample_counts[record.algo].add(record.action_samples)
     grouped: dict[str, dict[str, list[RunRecord]]] = defaultdict(lambda: defaultdict(list))
     for record in records:
-        several = len(cadences[record.algo]) > 1
-        label = f"{record.algo} x{record.updates_per_env_step:g}" if several else record.algo
+        label = record.algo
+        if len(cadences[record.algo]) > 1:
+            label += f" x{record.updates_per_env_step:g}"
+        if len(sample_counts[record.algo]) > 1:  # HMP's action samples, the other setting of a step's cost
+            label += f" N{record.action_samples}"
         grouped[record.env_id][label].append(record)
     return grouped
 

@@ -95,3 +95,18 @@ def test_runs_of_one_algorithm_at_two_cadences_are_drawn_apart():
     assert "Left out, not run on every task: hmp_nkcd x1." in text
     colors = plot_results.curve_colors(grouped)
     assert sorted(colors) == ["hmp_nkcd x1", "hmp_nkcd x2", "sac"] and len(set(colors.values())) == 3
+
+
+def test_runs_at_another_sample_count_get_their_own_label():
+    plot_results = load_script("plot_results")
+
+    def record(seed, gradient_steps, samples):
+        hyperparams = {"gradient_steps": gradient_steps, "train_freq": 1, "n_action_samples": samples}
+        return RunRecord("hmp_nkcd", "task-a", seed, Path(f"run_{seed}"), np.array([10]), np.array([0.0]), 1.0, hyperparams)
+
+    grouped = plot_results.group_runs([record(0, 2, 20), record(1, 1, 20), record(2, 1, 10)])
+    assert {label: [run.seed for run in runs] for label, runs in grouped["task-a"].items()} == {
+        "hmp_nkcd x2 N20": [0],
+        "hmp_nkcd x1 N20": [1],
+        "hmp_nkcd x1 N10": [2],
+    }
