@@ -73,23 +73,26 @@ def stdout_logs(log_folder: Path, record: RunRecord) -> list[Path]:
     return first[-1:] + resumes if first else []
 
 
-def selector_activations(logs: list[Path]) -> dict[str, dict[str, float]]:
+def selector_activations(logs: list[Path], last_step: int) -> dict[str, dict]:
     """
-    :return: ``{step: {component: activation}}`` at each of ``ACTIVATION_STEPS`` the run reached: the last logged
-        ``train/selector_activation`` at or before that step.
+    :param logs: The run's outputs (``stdout_logs``).
+    :param last_step: The env steps of the run's last evaluation: steps beyond it are not reported.
+    :return: ``{step: {"logged_at": steps, "activation": {component: value}}}`` for each of ``ACTIVATION_STEPS`` up to
+        ``last_step``: the last ``train/selector_activation`` logged at or before that step (SB3 logs every few
+        episodes, so a few thousand steps before it).
     """
     if not logs:
         return {}
     tables = training_log.join_resumed([path.read_text(errors="replace") for path in logs])
     prefix = "train/selector_activation/"
-    picked: dict[str, dict[str, float]] = {}
+    logged = [table for table in tables if any(key.startswith(prefix) for key in table)]
+    picked: dict[str, dict] = {}
     for step in ACTIVATION_STEPS:
-        before = [
-            table for table in tables if table["time/total_timesteps"] <= step and any(k.startswith(prefix) for k in table)
-        ]
-        if before and tables[-1]["time/total_timesteps"] >= step - 1000:
+        before = [table for table in logged if table["time/total_timesteps"] <= step]
+        if step <= last_step and before:
             latest = before[-1]
-            picked[str(step)] = {key[len(prefix) :]: value for key, value in latest.items() if key.startswith(prefix)}
+            activation = {key[len(prefix) :]: value for key, value in latest.items() if key.startswith(prefix)}
+            picked[str(step)] = {"logged_at": int(latest["time/total_timesteps"]), "activation": activation}
     return picked
 
 
@@ -130,7 +133,7 @@ def collect(log_folder: Path, results: Path, final_episodes: int) -> None:
     """Copy every run's small files to ``results`` with its selector activations and, on ANYmal, its final policy."""
     records = find_runs([log_folder])
     for record, target in zip(records, results_table.collect(records, results), strict=True):
-        activations = selector_activations(stdout_logs(log_folder, record))
+        activations = selector_activations(stdout_logs(log_folder, record), int(record.timesteps[-1]))
         if activations:
             (target / SELECTOR_FILE).write_text(json.dumps(activations, indent=1) + "\n")
         if is_anymal(record.env_id) and not (target / FINAL_POLICY_FILE).is_file():
@@ -178,11 +181,13 @@ def fails(row: dict, best_final: float) -> list[str]:
     return reasons
 
 
-def activation_cell(activations: dict[str, dict[str, float]], step: int) -> str:
-    values = activations.get(str(step))
-    if not values:
+def activation_cell(activations: dict[str, dict], step: int) -> str:
+    """:return: E.g. ``gaussian 0.80 / categorical 0.20 (at 8000)``, where the log's step is not the column's."""
+    entry = activations.get(str(step))
+    if not entry:
         return ""
-    return " / ".join(f"{name.split('_', 1)[-1]} {value:.2f}" for name, value in values.items())
+    cell = " / ".join(f"{name.split('_', 1)[-1]} {value:.2f}" for name, value in entry["activation"].items())
+    return cell if entry["logged_at"] == step else f"{cell} (at {entry['logged_at']})"
 
 
 def task_table(env_id: str, rows: list[dict]) -> str:

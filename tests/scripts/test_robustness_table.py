@@ -64,13 +64,13 @@ def test_tables_give_final_best_auc_and_the_activations_logged_by_each_step(tmp_
 
     text = document.read_text()
     assert "old" not in text
-    # final 500, best 500, AUC the mean of 100 and 500; at 50k the last table at or before it (49k).
+    # final 500, best 500, AUC the mean of 100 and 500; at 50k the last table at or before it (49k, said so).
     assert (
         "| hmp_nc2 | 0 | 100000 | 500.0 | 500.0 | 300.0 | gaussian 0.80 / categorical 0.20 | "
-        "gaussian 0.30 / categorical 0.70 | gaussian 0.60 / categorical 0.40 |" in text
+        "gaussian 0.30 / categorical 0.70 (at 49000) | gaussian 0.60 / categorical 0.40 |" in text
     )
     saved = json.loads((results / "hmp_nc2" / f"{FINGER.replace('/', '-')}_1" / robustness_table.SELECTOR_FILE).read_text())
-    assert saved["50000"] == {"0_gaussian": 0.3, "1_categorical": 0.7}
+    assert saved["50000"] == {"logged_at": 49000, "activation": {"0_gaussian": 0.3, "1_categorical": 0.7}}
     assert not list(results.rglob("*.zip"))
 
 
@@ -119,3 +119,14 @@ def test_a_folder_that_is_not_a_grid_is_refused_before_anything_is_written(tmp_p
     with pytest.raises(SystemExit):
         robustness_table.main(["-f", str(tmp_path / "nowhere"), "--results", str(tmp_path / "r"), "--doc", str(document)])
     assert not (tmp_path / "r").exists()
+
+
+def test_activations_stop_at_the_runs_last_evaluation(tmp_path):
+    log = tmp_path / "000_run.log"
+    log.write_text("\n".join([sb3_table(8_000, {"0_gaussian": 0.9}), sb3_table(52_000, {"0_gaussian": 0.4})]))
+    activations = robustness_table.selector_activations([log], last_step=50_000)
+    # 10k: the table at 8k; 50k: the 8k table too (52k is after it); 100k: not reached.
+    assert activations == {
+        "10000": {"logged_at": 8000, "activation": {"0_gaussian": 0.9}},
+        "50000": {"logged_at": 8000, "activation": {"0_gaussian": 0.9}},
+    }
