@@ -10,6 +10,7 @@ the expected score of every parameter is zero (``scripts/score_drift.py`` measur
 ``tests/scripts/test_score_drift.py`` tests it).
 """
 
+import numpy as np
 import torch as th
 
 DEFAULT_BALL_RADIUS = 0.1
@@ -97,7 +98,7 @@ def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th
     if _balls_are_disjoint(n_bins, radius):
         # Only the nearest centre can contain the action, so a gather replaces the sum over bins.
         nearest, in_ball = _nearest_ball(actions, centres, radius)
-        shape = th.broadcast_shapes(bin_log_probs.shape[:-1], actions.shape)
+        shape = _broadcast_shape(bin_log_probs.shape[:-1], actions.shape)
         log_density = gather_bins(bin_log_probs, nearest.expand(shape)) - lookup(log_lengths, nearest)
         return th.where(in_ball, log_density, th.full_like(log_density, LOG_DENSITY_FLOOR))
     in_balls = ((actions.unsqueeze(-1) - centres).abs() <= radius) & inside_box.unsqueeze(-1)
@@ -134,7 +135,7 @@ def summed_log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, cent
     log_lengths = ball_lengths_in_box(centres, radius).log()
     per_sample = th.where(in_ball, -lookup(log_lengths, nearest), th.full_like(actions, LOG_DENSITY_FLOOR)).sum(-1)
     with_empty_bin = th.nn.functional.pad(bin_log_probs, (0, 1))
-    shape = th.broadcast_shapes(bin_log_probs.shape[:-1], actions.shape)
+    shape = _broadcast_shape(bin_log_probs.shape[:-1], actions.shape)
     bin_or_empty = th.where(in_ball, nearest, th.full_like(nearest, n_bins))
     return gather_bins(with_empty_bin, bin_or_empty.expand(shape)).sum(-1) + per_sample
 
@@ -142,6 +143,11 @@ def summed_log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, cent
 def lookup(values: th.Tensor, indices: th.Tensor) -> th.Tensor:
     """:return: ``values[indices]`` for a 1-D ``values``, through ``index_select`` (4x faster than indexing here)."""
     return values.index_select(0, indices.flatten()).view(indices.shape)
+
+
+def _broadcast_shape(*shapes: th.Size) -> tuple[int, ...]:
+    # NumPy's rule is the same; torch.broadcast_shapes took 190 us a call here (60 times NumPy's), a step calls it often.
+    return tuple(np.broadcast_shapes(*shapes))
 
 
 def _balls_are_disjoint(n_bins: int, radius: float) -> bool:
