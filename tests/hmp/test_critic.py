@@ -24,7 +24,7 @@ def repeated_state_q_values(critic, observations, actions: th.Tensor) -> th.Tens
     return HMPPolicy.mean_q(critic(repeated, actions.flatten(0, 1))).view(n_actions, -1)
 
 
-def model_for(env_kind: str, n_critics: int) -> HMP:
+def model_for(env_kind: str, n_critics: int, critic_activation_fn: type[th.nn.Module] = th.nn.ReLU) -> HMP:
     if env_kind == "dict":
         env, policy = make_vec_env(GoalReachEnv, seed=0), "MultiInputPolicy"
     else:
@@ -37,7 +37,13 @@ def model_for(env_kind: str, n_critics: int) -> HMP:
         sequence_length=4,
         n_action_samples=6,
         gradient_steps=1,
-        policy_kwargs=dict(components="NKCD", net_arch=[16], critic_net_arch=[32, 32], n_critics=n_critics),
+        policy_kwargs=dict(
+            components="NKCD",
+            net_arch=[16],
+            critic_net_arch=[32, 32],
+            n_critics=n_critics,
+            critic_activation_fn=critic_activation_fn,
+        ),
         seed=0,
     )
 
@@ -63,16 +69,7 @@ def test_q_values_at_actions_equal_the_critic_on_repeated_states(env_kind, n_cri
 def test_q_values_at_actions_keep_the_critics_gradients(activation):
     # The input layer's add and the ReLUs run in place: with autograd on, the gradients must still be those of the
     # plain computation (and a critic with another activation takes the same path through its own modules).
-    model = HMP(
-        "MlpPolicy",
-        make_vec_env(QuadraticBowlEnv, seed=0),
-        learning_starts=20,
-        batch_size=4,
-        sequence_length=4,
-        n_action_samples=6,
-        policy_kwargs=dict(components="NKCD", net_arch=[16], critic_net_arch=[32, 32], critic_activation_fn=activation),
-        seed=0,
-    )
+    model = model_for("box", 2, critic_activation_fn=activation)
     generator = th.Generator().manual_seed(2)
     observations = th.randn(16, *model.observation_space.shape, generator=generator)
     actions = th.rand(7, 16, model.actor.action_dim, generator=generator) * 2 - 1
