@@ -109,8 +109,15 @@ def check_duals(duals: MPODuals, constraint_names: Sequence[str], gradient_step:
     :raises NonFiniteValueError: Naming every dual that is non-finite or not positive.
     """
     with th.no_grad():
-        values = {"temperature": duals.temperature(), "penalty temperature": duals.penalty_temperature()}
-        values.update(zip((f"lambda[{name}]" for name in constraint_names), duals.multipliers().unbind(), strict=True))
+        temperatures = th.cat([duals.temperature().reshape(-1), duals.penalty_temperature().reshape(-1)])
+        multipliers = duals.multipliers().reshape(len(constraint_names), -1)
+        every_value = th.cat([temperatures, multipliers.reshape(-1)])
+        # One check of every dual in the common case; with a KL per action dimension there are P x D of them, and a
+        # check per dual cost more than the dual loss itself.
+        if bool((th.isfinite(every_value) & (every_value > 0)).all()):
+            return
+        values = {"temperature": temperatures[:1], "penalty temperature": temperatures[1:]}
+        values.update(zip((f"lambda[{name}]" for name in constraint_names), multipliers.unbind(), strict=True))
         bad = [
             f"{name}={float(value.reshape(-1)[0])}"
             for name, value in values.items()
