@@ -16,7 +16,7 @@ TASKS ?=
 .PHONY: install test pytest pytest-default-kernels test-cuda test-slow lint format check-codestyle type commit-checks clean train-demo \
 	bench-update bench-step bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
 	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-robustness benchmark-resume results-table \
-	robustness-table plots
+	benchmark-robustness-anymal benchmark-robustness-finger benchmark-robustness-cartpole robustness-table plots
 
 # torch is installed first, so the torch range in setup.cfg adds nothing. On this project's CI machines pip finds a
 # local CPU wheel of 2.13.0; elsewhere plain PyPI gives a CUDA build of several GB, and
@@ -160,9 +160,14 @@ ROBUSTNESS_SEEDS ?= 0
 ROBUSTNESS = $(PYTHON) scripts/run_benchmark.py --seeds $(ROBUSTNESS_SEEDS) --jobs $(JOBS) --eval-freq $(EVAL_FREQ) \
 	--eval-episodes $(EVAL_EPISODES) --steps $(or $(STEPS),100000) --checkpoint-freq $(or $(CHECKPOINT_FREQ),10000) \
 	--continue -f logs/robustness
-benchmark-robustness:
+# One task's grid alone: benchmark-robustness-anymal, -finger or -cartpole (a task's table is complete once its runs
+# are, so a sitting too short for the whole grid can finish one task).
+benchmark-robustness: benchmark-robustness-anymal benchmark-robustness-finger benchmark-robustness-cartpole
+benchmark-robustness-anymal:
 	$(ROBUSTNESS) --algos hmp_nc2 sac hmp_n0.3 hmp_c2 hmp_mpo hmp_std3.0 hmp_std_mix --tasks sb3_hmp/anymal-walk-v0
+benchmark-robustness-finger:
 	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 hmp_std3.0 hmp_std_mix --tasks sb3_hmp/dmc-finger-spin-v0
+benchmark-robustness-cartpole:
 	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 --tasks sb3_hmp/dmc-cartpole-swingup-v0
 # The grid's tables in docs/results.md ("Robustness") and its small files in docs/results/robustness/ (without -f, the
 # script redraws the tables from those files alone).
