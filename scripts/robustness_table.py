@@ -202,7 +202,7 @@ def task_table(env_id: str, rows: list[dict]) -> str:
     lines = [header, rule]
     for row in rows:
         record = row["record"]
-        steps = f"{int(record.timesteps[-1])}" + ("" if row["finished"] else " (running)")
+        steps = f"{int(record.timesteps[-1])}" + ("" if row["finished"] else " (unfinished)")
         cells = [ALIASES.get(record.algo, record.algo), str(record.seed), steps]
         cells += [f"{row['final']:.1f}", f"{row['best']:.1f}", f"{row['auc']:.1f}"]
         if anymal:
@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, default=Path("docs/results/robustness"), help="where the small files go")
     parser.add_argument("--doc", type=Path, default=Path("docs/results.md"))
     parser.add_argument("--final-episodes", type=int, default=5, help="deterministic episodes of a final ANYmal model")
-    parser.add_argument("--steps", type=int, default=100_000, help="the grid's budget: a run short of it is running")
+    parser.add_argument("--steps", type=int, default=100_000, help="the grid's budget: a run short of it is unfinished")
     args = parser.parse_args(argv)
     if args.final_episodes < 1:
         parser.error(f"--final-episodes must be positive, got {args.final_episodes}.")

@@ -95,10 +95,10 @@ def test_a_mixture_is_checked_against_its_best_member_and_the_midpoint_of_a_fail
         "- hmp_nc2, seed 0: final 560.0; best member hmp_n0.3 600.0 (ratio 0.93; target >= 0.9: met); worst member "
         "hmp_c2 200.0 (ratio 2.80); hmp_c2 fails (final 200 < 0.5 x best 600): midpoint 400.0, mixture above: met." in text
     )
-    # The sigma mixture waits for its members; the unfinished run is listed as running.
+    # The sigma mixture waits for its members; the unfinished run is listed as such.
     assert "- hmp_std_mix, seed 0: members not finished yet (hmp_mpo, hmp_std3.0)." in text
     assert "| hmp_mpo (= hmp_std1.0) | 0 | 100000 | 400.0 |" not in text
-    assert "| hmp_mpo (= hmp_std1.0) | 0 | 100000 (running) | 400.0 | 400.0 | 250.0 |" in text
+    assert "| hmp_mpo (= hmp_std1.0) | 0 | 100000 (unfinished) | 400.0 | 400.0 | 250.0 |" in text
 
 
 def test_on_anymal_falling_or_walking_slowly_fails_a_member():
