@@ -15,8 +15,13 @@ run, ``final_policy.json`` (``--final-episodes`` deterministic episodes of the f
 Without it, the tables are redrawn from ``--results`` alone. They go between the ``<!-- robustness-table -->``
 markers of ``--doc``.
 
+``--earlier docs/results`` adds the runs made before the grid that are cells of it: one of the grid's learners (or
+SAC) on a task the grid has run, evaluated with the grid's protocol up to its budget, at the cadence its zoo entry
+gives today (gradient steps per env step and action samples). Their selector activations come from their
+``training_log.csv``. Every row names the folder of its files.
+
 Usage: python scripts/robustness_table.py [-f logs/robustness] [--results docs/results/robustness]
-    [--doc docs/results.md] [--final-episodes 5]
+    [--earlier docs/results] [--doc docs/results.md] [--final-episodes 5]
 """
 
 import argparse
@@ -26,11 +31,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import results_table
 import training_log
 
+from sb3_hmp.zoo.hyperparams_file import find_entry, load_hyperparams_file
 from sb3_hmp.zoo.results import RunRecord, find_runs
 
 BEGIN, END = "<!-- robustness-table -->", "<!-- /robustness-table -->"
@@ -45,6 +52,8 @@ FAILING_FRACTION = 0.5
 MIN_FORWARD_SPEED = 0.3  # m/s: slower than this on ANYmal is a failing member
 FULL_EPISODE = 1000
 EVALUATION_SEED = 123
+TRAINING_LOG_FILE = "training_log.csv"  # an earlier run's training log, as scripts/results_table.py keeps it
+CONFIG_FOLDER = Path(__file__).resolve().parents[1] / "zoo_configs"
 
 
 def is_anymal(env_id: str) -> bool:
@@ -73,27 +82,87 @@ def stdout_logs(log_folder: Path, record: RunRecord) -> list[Path]:
     return first[-1:] + resumes if first else []
 
 
+def activations_by_step(logged: list[tuple[int, dict[str, float]]], last_step: int) -> dict[str, dict]:
+    """
+    :param logged: ``(env steps, {component: activation})`` of each logged training table, in order.
+    :param last_step: The env steps of the run's last evaluation: steps beyond it are not reported.
+    :return: ``{step: {"logged_at": steps, "activation": {component: value}}}`` for each of ``ACTIVATION_STEPS`` up to
+        ``last_step``: the last activation logged at or before that step (SB3 logs every few episodes, so a few
+        thousand steps before it).
+    """
+    picked: dict[str, dict] = {}
+    for step in ACTIVATION_STEPS:
+        before = [(logged_at, activation) for logged_at, activation in logged if logged_at <= step]
+        if step <= last_step and before:
+            logged_at, activation = before[-1]
+            picked[str(step)] = {"logged_at": int(logged_at), "activation": activation}
+    return picked
+
+
 def selector_activations(logs: list[Path], last_step: int) -> dict[str, dict]:
     """
     :param logs: The run's outputs (``stdout_logs``).
-    :param last_step: The env steps of the run's last evaluation: steps beyond it are not reported.
-    :return: ``{step: {"logged_at": steps, "activation": {component: value}}}`` for each of ``ACTIVATION_STEPS`` up to
-        ``last_step``: the last ``train/selector_activation`` logged at or before that step (SB3 logs every few
-        episodes, so a few thousand steps before it).
+    :param last_step: The env steps of the run's last evaluation.
+    :return: ``activations_by_step`` of the ``train/selector_activation`` tables the outputs print.
     """
     if not logs:
         return {}
     tables = training_log.join_resumed([path.read_text(errors="replace") for path in logs])
     prefix = "train/selector_activation/"
-    logged = [table for table in tables if any(key.startswith(prefix) for key in table)]
-    picked: dict[str, dict] = {}
-    for step in ACTIVATION_STEPS:
-        before = [table for table in logged if table["time/total_timesteps"] <= step]
-        if step <= last_step and before:
-            latest = before[-1]
-            activation = {key[len(prefix) :]: value for key, value in latest.items() if key.startswith(prefix)}
-            picked[str(step)] = {"logged_at": int(latest["time/total_timesteps"]), "activation": activation}
-    return picked
+    logged = [
+        (table["time/total_timesteps"], {key[len(prefix) :]: value for key, value in table.items() if key.startswith(prefix)})
+        for table in tables
+        if any(key.startswith(prefix) for key in table)
+    ]
+    return activations_by_step(logged, last_step)
+
+
+def training_log_activations(path: Path, last_step: int) -> dict[str, dict]:
+    """
+    :param path: A run's ``training_log.csv`` (one row per SB3 log dump, a column per logged key).
+    :param last_step: The env steps of the run's last evaluation.
+    :return: ``activations_by_step`` of the file's ``train/selector_activation/...`` columns.
+    """
+    if not path.is_file():
+        return {}
+    log = pd.read_csv(path)
+    prefix = "train/selector_activation/"
+    columns = [column for column in log.columns if column.startswith(prefix)]
+    if not columns:
+        return {}
+    logged = [
+        (int(row["time/total_timesteps"]), {column[len(prefix) :]: float(row[column]) for column in columns})
+        for _, row in log.dropna(subset=columns).iterrows()
+    ]
+    return activations_by_step(logged, last_step)
+
+
+def grid_cadence(algo: str, env_id: str) -> tuple[float, int | None]:
+    """:return: Gradient steps per env step and action samples that the zoo entry of ``algo`` gives ``env_id`` today."""
+    zoo_file = "sac.yml" if algo == "sac" else "hmp.yml"
+    try:
+        entry = find_entry(load_hyperparams_file(CONFIG_FOLDER / zoo_file), env_id, f"zoo_configs/{zoo_file}")
+    except ValueError:  # no entry (nor default): rl-zoo would not run it, so no earlier run can match
+        return float("nan"), None
+    reference = RunRecord(algo, env_id, 0, Path("."), np.array([]), np.array([]), float("nan"), dict(entry))
+    return reference.updates_per_env_step, reference.action_samples
+
+
+def is_grid_cell(record: RunRecord, tasks: set[str], target_steps: int, eval_freq: int, eval_episodes: int) -> bool:
+    """
+    :return: Whether an earlier run is one of the grid's cells: a grid learner (or SAC) on one of ``tasks``, evaluated
+        every ``eval_freq`` steps with ``eval_episodes`` episodes up to ``target_steps`` and no further, at today's
+        zoo cadence.
+    """
+    learners = set(MIXTURES) | {member for members in MIXTURES.values() for member in members} | {"sac"}
+    if record.algo not in learners or record.env_id not in tasks:
+        return False
+    with np.load(record.path / "evaluations.npz") as data:
+        timesteps, n_episodes = data["timesteps"], data["results"].shape[1]
+    expected = eval_freq * np.arange(1, target_steps // eval_freq + 1)
+    if n_episodes != eval_episodes or not np.array_equal(timesteps, expected):
+        return False
+    return (record.updates_per_env_step, record.action_samples) == grid_cadence(record.algo, record.env_id)
 
 
 def evaluate_final_policy(record: RunRecord, n_episodes: int) -> dict | None:
@@ -146,11 +215,14 @@ def read_json(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def run_rows(records: list[RunRecord], target_steps: int) -> list[dict]:
-    """:return: One dict per run with what the tables show."""
+def run_rows(records: list[RunRecord], target_steps: int, files_root: Path) -> list[dict]:
+    """:return: One dict per run with what the tables show (``files_root``: what the folders are named relative to)."""
     rows = []
     for record in records:
         final = read_json(record.path / FINAL_POLICY_FILE)
+        activations = read_json(record.path / SELECTOR_FILE) or training_log_activations(
+            record.path / TRAINING_LOG_FILE, int(record.timesteps[-1])
+        )
         rows.append(
             {
                 "record": record,
@@ -161,7 +233,8 @@ def run_rows(records: list[RunRecord], target_steps: int) -> list[dict]:
                 "auc": float(record.mean_returns.mean()),
                 "evaluation_length": float(np.load(record.path / "evaluations.npz")["ep_lengths"][-1].mean()),
                 "final_policy": final,
-                "activations": read_json(record.path / SELECTOR_FILE) or {},
+                "activations": activations,
+                "files": os.path.relpath(record.path, files_root),
             }
         )
     return rows
@@ -197,8 +270,8 @@ def task_table(env_id: str, rows: list[dict]) -> str:
     if anymal:
         header += " eval. episode length | final policy: episode lengths | forward speed (m/s) |"
         rule += "---:|---|---:|"
-    header += " selector at 10k | 50k | 100k |"
-    rule += "---|---|---|"
+    header += " selector at 10k | 50k | 100k | files |"
+    rule += "---|---|---|---|"
     lines = [header, rule]
     for row in rows:
         record = row["record"]
@@ -211,12 +284,17 @@ def task_table(env_id: str, rows: list[dict]) -> str:
             cells.append(" ".join(str(length) for length in final["lengths"]) if final else "")
             cells.append(f"{np.mean(final['forward_speeds']):.2f}" if final else "")
         cells += [activation_cell(row["activations"], step) for step in ACTIVATION_STEPS]
+        cells.append(row["files"])
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def mixture_checks(rows: list[dict]) -> list[str]:
-    """:return: One line per finished mixture run whose members have finished runs of the same seed."""
+    """
+    :param rows: The grid's own runs after the earlier ones: of two finished runs of one learner and seed, the later
+        row (the grid's own) is the one checked.
+    :return: One line per finished mixture run whose members have finished runs of the same seed.
+    """
     finished = {(row["record"].algo, row["record"].seed): row for row in rows if row["finished"]}
     lines = []
     for (algo, seed), row in sorted(finished.items()):
@@ -250,11 +328,14 @@ def mixture_checks(rows: list[dict]) -> list[str]:
     return lines
 
 
-def document(records: list[RunRecord], target_steps: int) -> str:
-    rows = run_rows(records, target_steps)
+def document(records: list[RunRecord], target_steps: int, files_root: Path) -> str:
+    rows = run_rows(records, target_steps, files_root)
     sections = []
     for env_id in sorted({row["record"].env_id for row in rows}, key=lambda env_id: (not is_anymal(env_id), env_id)):
-        task_rows = [row for row in rows if row["record"].env_id == env_id]
+        # Sorted by learner and seed; the sort is stable, so an earlier run stays before the grid's own of that seed.
+        task_rows = sorted(
+            (row for row in rows if row["record"].env_id == env_id), key=lambda row: (row["record"].algo, row["record"].seed)
+        )
         checks = mixture_checks(task_rows)
         sections.append(f"{env_id}:\n\n{task_table(env_id, task_rows)}" + ("\n\n" + "\n".join(checks) if checks else ""))
     return "\n\n".join(sections) + "\n"
@@ -267,6 +348,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--doc", type=Path, default=Path("docs/results.md"))
     parser.add_argument("--final-episodes", type=int, default=5, help="deterministic episodes of a final ANYmal model")
     parser.add_argument("--steps", type=int, default=100_000, help="the grid's budget: a run short of it is unfinished")
+    parser.add_argument(
+        "--earlier", type=Path, action="append", default=[], help="results folder of earlier runs (repeatable; docs/results)"
+    )
+    parser.add_argument("--eval-freq", type=int, default=10_000, help="the grid's env steps between evaluations")
+    parser.add_argument("--eval-episodes", type=int, default=10, help="the grid's episodes per evaluation")
     args = parser.parse_args(argv)
     if args.final_episodes < 1:
         parser.error(f"--final-episodes must be positive, got {args.final_episodes}.")
@@ -279,7 +365,14 @@ def main(argv: list[str] | None = None) -> int:
     records = find_runs([args.results])
     if not records:
         parser.error(f"no runs under {args.results}; pass -f with the grid's log folder.")
-    text = document(records, args.steps)
+    tasks = {record.env_id for record in records}
+    own = {record.path.resolve() for record in records}
+    earlier = [
+        record
+        for record in find_runs(args.earlier)
+        if record.path.resolve() not in own and is_grid_cell(record, tasks, args.steps, args.eval_freq, args.eval_episodes)
+    ]
+    text = document(earlier + records, args.steps, args.doc.parent)
     results_table.write_between_markers(args.doc, text, BEGIN, END)
     print(text)
     return 0

@@ -18,16 +18,25 @@ FINGER = "sb3_hmp/dmc-finger-spin-v0"
 ANYMAL = "sb3_hmp/anymal-walk-v0"
 
 
-def make_run(logs: Path, algo: str, env_id: str, returns: list[float], seed: int = 0, finished: bool = True) -> Path:
+def make_run(
+    logs: Path,
+    algo: str,
+    env_id: str,
+    returns: list[float],
+    seed: int = 0,
+    finished: bool = True,
+    config: dict | None = None,
+    run_id: int = 1,
+) -> Path:
     """A run folder as rl-zoo leaves it, with one evaluation per 50k steps (each the mean of two episodes)."""
     name = env_id.replace("/", "-")
-    run = logs / algo / f"{name}_1"
+    run = logs / algo / f"{name}_{run_id}"
     (run / name).mkdir(parents=True)
     timesteps = 50_000 * np.arange(1, len(returns) + 1)
     results = np.array([[value - 1.0, value + 1.0] for value in returns])
     np.savez(run / "evaluations.npz", timesteps=timesteps, results=results, ep_lengths=np.full_like(results, 1000))
     (run / name / "args.yml").write_text(yaml.dump({"env": env_id, "seed": seed}))
-    (run / name / "config.yml").write_text(yaml.dump({"gradient_steps": 1}))
+    (run / name / "config.yml").write_text(yaml.dump(config or {"gradient_steps": 1}))
     (run / "0.monitor.csv").write_text(f'#{{"t_start": 0.0, "env_id": "{env_id}"}}\nr,l,t\n')
     if finished:
         (run / f"{name}.zip").write_bytes(b"model")
@@ -130,3 +139,42 @@ def test_activations_stop_at_the_runs_last_evaluation(tmp_path):
         "10000": {"logged_at": 8000, "activation": {"0_gaussian": 0.9}},
         "50000": {"logged_at": 8000, "activation": {"0_gaussian": 0.9}},
     }
+
+
+def test_earlier_runs_that_are_cells_of_the_grid_join_its_tables_with_their_logged_activations(tmp_path):
+    results, earlier = tmp_path / "results", tmp_path / "earlier"
+    make_run(results, "hmp_n0.3", FINGER, [300.0, 600.0])
+    # zoo_configs/hmp.yml gives finger-spin two gradient steps per env step of 20 action samples.
+    grid_cadence = {"gradient_steps": 2, "train_freq": 1, "n_action_samples": 20}
+    nc2 = make_run(earlier, "hmp_nc2", FINGER, [200.0, 560.0], config=grid_cadence)
+    (nc2 / robustness_table.TRAINING_LOG_FILE).write_text(
+        "time/total_timesteps,rollout/ep_rew_mean,train/selector_activation/0_gaussian,train/selector_activation/1_categorical\n"
+        "4000,1.0,,\n"  # a dump without the training keys
+        "9000,2.0,0.75,0.25\n"
+        "48000,3.0,0.4,0.6\n"
+        "99000,4.0,0.2,0.8\n"
+    )
+    # Not cells: another cadence, a learner outside the grid, a task the grid has not run, other evaluation steps.
+    make_run(earlier, "hmp_nc2", FINGER, [100.0, 900.0], seed=1, config={"gradient_steps": 1}, run_id=2)
+    make_run(earlier, "hmp_nkcd", FINGER, [100.0, 900.0], config=grid_cadence)
+    make_run(earlier, "hmp_c2", "sb3_hmp/dmc-cartpole-swingup-v0", [100.0, 900.0], config=grid_cadence)
+    make_run(earlier, "hmp_c2", FINGER, [100.0, 900.0, 950.0], config=grid_cadence)  # 50k, 100k, 150k
+    document = tmp_path / "results.md"
+    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+    arguments = ["--results", str(results), "--earlier", str(earlier), "--doc", str(document), "--eval-freq", "50000"]
+
+    assert robustness_table.main([*arguments, "--eval-episodes", "2"]) == 0
+
+    text = document.read_text()
+    name = FINGER.replace("/", "-")
+    assert (
+        "| hmp_nc2 | 0 | 100000 | 560.0 | 560.0 | 380.0 | gaussian 0.75 / categorical 0.25 (at 9000) | "
+        "gaussian 0.40 / categorical 0.60 (at 48000) | gaussian 0.20 / categorical 0.80 (at 99000) | "
+        f"earlier/hmp_nc2/{name}_1 |"
+    ) in text
+    assert f"| results/hmp_n0.3/{name}_1 |" in text
+    assert "- hmp_nc2, seed 0: members not finished yet (hmp_c2)." in text
+    assert text.count("| hmp_") == 2 and "900.0" not in text
+    # Evaluated with another number of episodes than the grid's, it is not a cell either.
+    assert robustness_table.main([*arguments, "--eval-episodes", "10"]) == 0
+    assert "hmp_nc2" not in document.read_text()
