@@ -110,7 +110,7 @@ def check_duals(duals: MPODuals, constraint_names: Sequence[str], gradient_step:
     """
     with th.no_grad():
         temperatures = th.cat([duals.temperature().reshape(-1), duals.penalty_temperature().reshape(-1)])
-        multipliers = duals.multipliers().reshape(len(constraint_names), -1)
+        multipliers = duals.multipliers()
         every_value = th.cat([temperatures, multipliers.reshape(-1)])
         # One check of every dual in the common case; with a KL per action dimension there are P x D of them, and a
         # check per dual cost more than the dual loss itself.
