@@ -47,6 +47,7 @@ MIXTURES = {"hmp_nc2": ["hmp_n0.3", "hmp_c2"], "hmp_std_mix": ["hmp_n0.3", "hmp_
 ALIASES = {"hmp_n0.3": "hmp_n0.3 (= hmp_std0.3)", "hmp_mpo": "hmp_mpo (= hmp_std1.0)"}
 ACTIVATION_STEPS = (10_000, 50_000, 100_000)
 SELECTOR_FILE = "selector_activation.json"
+SELECTOR_LOG_PREFIX = "train/selector_activation/"  # HMP's logged key per component
 FINAL_POLICY_FILE = "final_policy.json"
 FAILING_FRACTION = 0.5
 MIN_FORWARD_SPEED = 0.3  # m/s: slower than this on ANYmal is a failing member
@@ -108,7 +109,7 @@ def selector_activations(logs: list[Path], last_step: int) -> dict[str, dict]:
     if not logs:
         return {}
     tables = training_log.join_resumed([path.read_text(errors="replace") for path in logs])
-    prefix = "train/selector_activation/"
+    prefix = SELECTOR_LOG_PREFIX
     logged = [
         (table["time/total_timesteps"], {key[len(prefix) :]: value for key, value in table.items() if key.startswith(prefix)})
         for table in tables
@@ -126,7 +127,7 @@ def training_log_activations(path: Path, last_step: int) -> dict[str, dict]:
     if not path.is_file():
         return {}
     log = pd.read_csv(path)
-    prefix = "train/selector_activation/"
+    prefix = SELECTOR_LOG_PREFIX
     columns = [column for column in log.columns if column.startswith(prefix)]
     if not columns:
         return {}
