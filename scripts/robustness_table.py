@@ -7,7 +7,9 @@ deterministic policy (falling is a failure even at a return near zero), and for 
 activation per component at 10k, 50k and 100k env steps, read from the run's own training log. Below each table,
 every mixture beside its members: the ratio to the best member's final return, the members that fail (final return
 below 0.5 x the best member's; on ANYmal also falling before the episode ends or walking slower than 0.3 m/s), and
-whether the mixture ends above the midpoint between each failing member and the best one.
+whether the mixture ends above the midpoint between each failing member and the best one. On ANYmal, every finished
+HMP run is also checked against issue 24's bar for the preset to recommend there: every deterministic episode lasts
+1000 steps at more than 0.5 m/s, and the final return is at least SAC's of the same seed.
 
 With ``-f``, the small files of every run under the log folder (evaluations, monitor, configuration, training time)
 are copied to ``--results``, with ``selector_activation.json`` from the run's stdout logs and, for a finished ANYmal
@@ -51,6 +53,7 @@ SELECTOR_LOG_PREFIX = "train/selector_activation/"  # HMP's logged key per compo
 FINAL_POLICY_FILE = "final_policy.json"
 FAILING_FRACTION = 0.5
 MIN_FORWARD_SPEED = 0.3  # m/s: slower than this on ANYmal is a failing member
+WALKING_SPEED = 0.5  # m/s: issue 24's bar for an HMP run that walks on ANYmal
 FULL_EPISODE = 1000
 EVALUATION_SEED = 123
 TRAINING_LOG_FILE = "training_log.csv"  # an earlier run's training log, as scripts/results_table.py keeps it
@@ -329,6 +332,35 @@ def mixture_checks(rows: list[dict]) -> list[str]:
     return lines
 
 
+def walking_checks(rows: list[dict]) -> list[str]:
+    """
+    :param rows: One ANYmal task's runs.
+    :return: One line per finished HMP run with a final policy: whether every deterministic episode lasts the full
+        1000 steps, at a mean forward speed above ``WALKING_SPEED``, and whether its final return is at least SAC's of
+        the same seed (the bar of issue 24 for the preset recommended on ANYmal).
+    """
+    finished = [row for row in rows if row["finished"]]
+    sac = {row["record"].seed: row["final"] for row in finished if row["record"].algo == "sac"}
+    lines = []
+    for row in finished:
+        final, record = row["final_policy"], row["record"]
+        if record.algo == "sac" or final is None:
+            continue
+        shortest, speed = min(final["lengths"]), float(np.mean(final["forward_speeds"]))
+        walks = "met" if shortest >= FULL_EPISODE and speed > WALKING_SPEED else "missed"
+        parts = [
+            f"- {record.algo}, seed {record.seed}: walks {walks} (shortest of {len(final['lengths'])} deterministic "
+            f"episodes {shortest} steps, {speed:.2f} m/s; the bar is {FULL_EPISODE} steps and > {WALKING_SPEED} m/s)"
+        ]
+        if record.seed in sac:
+            verdict = "met" if row["final"] >= sac[record.seed] else "missed"
+            parts.append(f"final {row['final']:.1f} against SAC's {sac[record.seed]:.1f} of that seed (>=: {verdict})")
+        else:
+            parts.append("no finished SAC run of that seed to compare with")
+        lines.append("; ".join(parts) + ".")
+    return lines
+
+
 def document(records: list[RunRecord], target_steps: int, files_root: Path) -> str:
     rows = run_rows(records, target_steps, files_root)
     sections = []
@@ -337,7 +369,7 @@ def document(records: list[RunRecord], target_steps: int, files_root: Path) -> s
         task_rows = sorted(
             (row for row in rows if row["record"].env_id == env_id), key=lambda row: (row["record"].algo, row["record"].seed)
         )
-        checks = mixture_checks(task_rows)
+        checks = mixture_checks(task_rows) + (walking_checks(task_rows) if is_anymal(env_id) else [])
         sections.append(f"{env_id}:\n\n{task_table(env_id, task_rows)}" + ("\n\n" + "\n".join(checks) if checks else ""))
     return "\n\n".join(sections) + "\n"
 

@@ -122,6 +122,36 @@ def test_on_anymal_falling_or_walking_slowly_fails_a_member():
     assert robustness_table.fails(row(90.0, [1000, 1000], [0.2, 0.3]), best_final=100.0) == ["walks at 0.25 m/s < 0.3"]
 
 
+def test_on_anymal_each_finished_hmp_run_is_checked_for_walking_and_against_sac_of_its_seed(tmp_path):
+    results = tmp_path / "results"
+    episodes = {
+        ("hmp_nc2", 0): ([1000, 1000, 1000], [0.6, 0.7, 0.8]),  # walks: 0.70 m/s
+        ("hmp_n0.3", 0): ([1000, 1000, 1000], [0.4, 0.5, 0.5]),  # full episodes, but 0.47 m/s is not > 0.5
+        ("hmp_nc2", 1): ([1000, 999, 1000], [0.9, 0.9, 0.9]),  # falls one step early
+        ("sac", 0): ([1000, 1000, 1000], [1.0, 1.0, 1.0]),
+    }
+    finals = {("hmp_nc2", 0): 40.0, ("hmp_n0.3", 0): 20.0, ("hmp_nc2", 1): 50.0, ("sac", 0): 30.0}
+    for (algo, seed), (lengths, speeds) in episodes.items():
+        run = make_run(results, algo, ANYMAL, [0.0, finals[algo, seed]], seed=seed, run_id=seed + 1)
+        (run / "wall_time.json").write_text(json.dumps({"wall_time_s": 60.0}))
+        final_policy = {"episodes": 3, "seed": 123, "returns": [0.0] * 3, "lengths": lengths, "forward_speeds": speeds}
+        (run / robustness_table.FINAL_POLICY_FILE).write_text(json.dumps(final_policy))
+    document = tmp_path / "results.md"
+    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+
+    assert robustness_table.main(["--results", str(results), "--doc", str(document), "--steps", "100000"]) == 0
+
+    lines = [line for line in document.read_text().splitlines() if ": walks " in line]
+    assert lines == [
+        "- hmp_n0.3, seed 0: walks missed (shortest of 3 deterministic episodes 1000 steps, 0.47 m/s; the bar is 1000 "
+        "steps and > 0.5 m/s); final 20.0 against SAC's 30.0 of that seed (>=: missed).",
+        "- hmp_nc2, seed 0: walks met (shortest of 3 deterministic episodes 1000 steps, 0.70 m/s; the bar is 1000 steps "
+        "and > 0.5 m/s); final 40.0 against SAC's 30.0 of that seed (>=: met).",
+        "- hmp_nc2, seed 1: walks missed (shortest of 3 deterministic episodes 999 steps, 0.90 m/s; the bar is 1000 steps "
+        "and > 0.5 m/s); no finished SAC run of that seed to compare with.",
+    ]
+
+
 def test_a_folder_that_is_not_a_grid_is_refused_before_anything_is_written(tmp_path):
     document = tmp_path / "results.md"
     document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
