@@ -263,7 +263,10 @@ def activation_cell(activations: dict[str, dict], step: int) -> str:
     entry = activations.get(str(step))
     if not entry:
         return ""
-    cell = " / ".join(f"{name.split('_', 1)[-1]} {value:.2f}" for name, value in entry["activation"].items())
+    names = {name: name.split("_", 1)[-1] for name in entry["activation"]}
+    if len(set(names.values())) < len(names):  # e.g. three Gaussians of different sigma: keep their indices
+        names = {name: name for name in names}
+    cell = " / ".join(f"{names[name]} {value:.2f}" for name, value in entry["activation"].items())
     return cell if entry["logged_at"] == step else f"{cell} (at {entry['logged_at']})"
 
 

@@ -152,6 +152,13 @@ def test_on_anymal_each_finished_hmp_run_is_checked_for_walking_and_against_sac_
     ]
 
 
+def test_components_of_one_type_keep_their_index_in_the_activation_cell():
+    logged = {"10000": {"logged_at": 10000, "activation": {"0_gaussian": 0.04, "1_gaussian": 0.84, "2_gaussian": 0.12}}}
+    assert robustness_table.activation_cell(logged, 10_000) == "0_gaussian 0.04 / 1_gaussian 0.84 / 2_gaussian 0.12"
+    mixed = {"10000": {"logged_at": 9000, "activation": {"0_gaussian": 0.3, "1_categorical": 0.7}}}
+    assert robustness_table.activation_cell(mixed, 10_000) == "gaussian 0.30 / categorical 0.70 (at 9000)"
+
+
 def test_a_folder_that_is_not_a_grid_is_refused_before_anything_is_written(tmp_path):
     document = tmp_path / "results.md"
     document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
