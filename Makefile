@@ -171,11 +171,11 @@ benchmark-robustness-cartpole:
 	$(ROBUSTNESS) --algos hmp_nc2 hmp_n0.3 hmp_c2 --tasks sb3_hmp/dmc-cartpole-swingup-v0
 # The grid's tables in docs/results.md ("Robustness") and its small files in docs/results/robustness/ (without -f, the
 # script redraws the tables from those files alone), with the earlier runs of docs/results/ that are cells of the grid
-# (its learners and protocol at today's zoo cadence, e.g. the DMC runs of NC2, MPO and SAC), then the grid's learning
-# curves from its files into docs/results/robustness/plots/ (no component plots: the copied runs keep no models).
+# (its learners and protocol at today's zoo cadence, e.g. the DMC runs of NC2, MPO and SAC), and the learning curves
+# of every row of those tables, earlier cells included, in docs/results/robustness/plots/learning_curves.png.
 robustness-table:
-	$(PYTHON) scripts/robustness_table.py -f logs/robustness --earlier docs/results
-	$(PYTHON) scripts/plot_results.py -f docs/results/robustness -o docs/results/robustness/plots --max-component-plots 0
+	$(PYTHON) scripts/robustness_table.py -f logs/robustness --earlier docs/results \
+	--plot docs/results/robustness/plots/learning_curves.png
 
 # Plots and tables of every benchmark folder present (or PLOT_FOLDERS="logs/fig3 ..."), into <folder>/plots/.
 PLOT_FOLDERS ?= $(wildcard logs/benchmark-dmc logs/benchmark-anymal logs/benchmark-metaworld logs/fig3 logs/fig4 \

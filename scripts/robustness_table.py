@@ -22,8 +22,11 @@ SAC) on a task the grid has run, evaluated with the grid's protocol up to its bu
 gives today (gradient steps per env step and action samples). Their selector activations come from their
 ``training_log.csv``. Every row names the folder of its files.
 
+``--plot`` draws the learning curves of every row, earlier cells included, with scripts/plot_results.py's panels: one
+per task, one curve per learner over its finished seeds, and one per unfinished run, which ends where it stopped.
+
 Usage: python scripts/robustness_table.py [-f logs/robustness] [--results docs/results/robustness]
-    [--earlier docs/results] [--doc docs/results.md] [--final-episodes 5]
+    [--earlier docs/results] [--doc docs/results.md] [--final-episodes 5] [--plot learning_curves.png]
 """
 
 import argparse
@@ -36,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import plot_results
 import results_table
 import training_log
 
@@ -364,8 +368,23 @@ def walking_checks(rows: list[dict]) -> list[str]:
     return lines
 
 
-def document(records: list[RunRecord], target_steps: int, files_root: Path) -> str:
-    rows = run_rows(records, target_steps, files_root)
+def curve_groups(rows: list[dict]) -> dict[str, dict[str, list[RunRecord]]]:
+    """
+    :return: The runs of the tables by task, then by curve label: the finished runs of a learner share one curve (mean
+        and spread over their seeds); an unfinished run gets its own, named after its seed and where it stopped, so that
+        it neither cuts the finished seeds' curve short nor is mistaken for a finished run.
+    """
+    grouped: dict[str, dict[str, list[RunRecord]]] = {}
+    for row in rows:
+        record = row["record"]
+        label = ALIASES.get(record.algo, record.algo)
+        if not row["finished"]:
+            label = f"{record.algo} seed {record.seed}, unfinished at {int(record.timesteps[-1]) // 1000}k"
+        grouped.setdefault(record.env_id, {}).setdefault(label, []).append(record)
+    return grouped
+
+
+def document(rows: list[dict]) -> str:
     sections = []
     for env_id in sorted({row["record"].env_id for row in rows}, key=lambda env_id: (not is_anymal(env_id), env_id)):
         # Sorted by learner and seed; the sort is stable, so an earlier run stays before the grid's own of that seed.
@@ -389,7 +408,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--eval-freq", type=int, default=10_000, help="the grid's env steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=10, help="the grid's episodes per evaluation")
+    parser.add_argument("--plot", type=Path, default=None, help="where to draw the learning curves of every row (a .png)")
     args = parser.parse_args(argv)
+    if args.plot is not None and args.plot.suffix != ".png":
+        parser.error(f"--plot {args.plot}: give a .png path, e.g. docs/results/robustness/plots/learning_curves.png.")
     if args.final_episodes < 1:
         parser.error(f"--final-episodes must be positive, got {args.final_episodes}.")
     if args.log_folder is not None and not (args.log_folder / "stdout").is_dir():
@@ -408,8 +430,12 @@ def main(argv: list[str] | None = None) -> int:
         for record in find_runs(args.earlier)
         if record.path.resolve() not in own and is_grid_cell(record, tasks, args.steps, args.eval_freq, args.eval_episodes)
     ]
-    text = document(earlier + records, args.steps, args.doc.parent)
+    rows = run_rows(earlier + records, args.steps, args.doc.parent)
+    text = document(rows)
     results_table.write_between_markers(args.doc, text, BEGIN, END)
+    if args.plot is not None:
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_results.plot_learning_curves(curve_groups(rows), args.plot)
     print(text)
     return 0
 

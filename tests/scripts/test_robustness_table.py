@@ -4,6 +4,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import matplotlib.image as plt_image
 import numpy as np
 import pytest
 import yaml
@@ -215,3 +216,42 @@ def test_earlier_runs_that_are_cells_of_the_grid_join_its_tables_with_their_logg
     # Evaluated with another number of episodes than the grid's, it is not a cell either.
     assert robustness_table.main([*arguments, "--eval-episodes", "10"]) == 0
     assert "hmp_nc2" not in document.read_text()
+
+
+def test_the_curves_average_a_learners_finished_seeds_and_draw_each_unfinished_run_alone(tmp_path):
+    results, earlier = tmp_path / "results", tmp_path / "earlier"
+    make_run(results, "hmp_c2", FINGER, [100.0, 500.0], seed=0)
+    make_run(results, "hmp_c2", FINGER, [200.0, 600.0], seed=1, run_id=2)
+    make_run(results, "hmp_nc2", FINGER, [300.0], seed=0, finished=False)
+    make_run(results, "hmp_n0.3", ANYMAL, [-5.0, 20.0])
+    grid_cadence = {"gradient_steps": 2, "train_freq": 1, "n_action_samples": 20}
+    make_run(earlier, "hmp_nc2", FINGER, [250.0, 550.0], config=grid_cadence)
+    document = tmp_path / "results.md"
+    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+    plot = tmp_path / "plots" / "learning_curves.png"
+    arguments = ["--results", str(results), "--earlier", str(earlier), "--doc", str(document), "--eval-freq", "50000"]
+
+    assert robustness_table.main([*arguments, "--eval-episodes", "2", "--plot", str(plot)]) == 0
+
+    rows = robustness_table.run_rows(
+        robustness_table.find_runs([earlier]) + robustness_table.find_runs([results]), 100_000, tmp_path
+    )
+    groups = robustness_table.curve_groups(rows)
+    assert sorted(groups) == [ANYMAL, FINGER]
+    assert {label: sorted(run.seed for run in runs) for label, runs in groups[FINGER].items()} == {
+        "hmp_c2": [0, 1],
+        "hmp_nc2": [0],  # the earlier finished run, not averaged with the unfinished one
+        "hmp_nc2 seed 0, unfinished at 50k": [0],
+    }
+    assert [run.path.parent.parent.name for run in groups[FINGER]["hmp_nc2"]] == ["earlier"]
+    assert list(groups[ANYMAL]) == ["hmp_n0.3 (= hmp_std0.3)"]
+    image = plt_image.imread(plot)
+    assert image.shape[0] > 100 and image.std() > 0.01  # drawn, not blank
+
+
+def test_a_plot_path_that_is_not_a_png_is_refused(tmp_path):
+    document = tmp_path / "results.md"
+    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+    with pytest.raises(SystemExit):
+        robustness_table.main(["--results", str(tmp_path), "--doc", str(document), "--plot", str(tmp_path / "curves.pdf")])
+    assert not (tmp_path / "curves.pdf").exists()
