@@ -249,9 +249,13 @@ def test_the_curves_average_a_learners_finished_seeds_and_draw_each_unfinished_r
     assert image.shape[0] > 100 and image.std() > 0.01  # drawn, not blank
 
 
-def test_a_plot_path_that_is_not_a_png_is_refused(tmp_path):
+def test_a_plot_path_that_is_not_a_png_is_refused_before_anything_is_written(tmp_path, capsys):
+    results = tmp_path / "results"
+    make_run(results, "hmp_c2", FINGER, [100.0, 500.0])  # a valid grid, so that only --plot can be refused
     document = tmp_path / "results.md"
-    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+    before = f"{robustness_table.BEGIN}\nold\n{robustness_table.END}\n"
+    document.write_text(before)
     with pytest.raises(SystemExit):
-        robustness_table.main(["--results", str(tmp_path), "--doc", str(document), "--plot", str(tmp_path / "curves.pdf")])
-    assert not (tmp_path / "curves.pdf").exists()
+        robustness_table.main(["--results", str(results), "--doc", str(document), "--plot", str(tmp_path / "curves.pdf")])
+    assert "--plot" in capsys.readouterr().err
+    assert document.read_text() == before and not (tmp_path / "curves.pdf").exists()
