@@ -10,12 +10,19 @@ likelihood alone would move sigma, without the trust region: below 1, the trust 
 flat weights it is 1 up to Monte Carlo error (E_pi[r_i z^2] = pi^H_i when the mixture's densities are those of its
 samplers), printed beside it as a check.
 
+``--info-keys`` adds, per component, the mean of those numeric ``info`` entries over the steps whose deterministic
+action is that component's (on ANYmal ``torque_cost`` and ``forward_velocity``), and ``--episodes`` pools the table
+over episodes from seeds ``seed``, ``seed + 1``, ...; where an episode terminates (on ANYmal, a fall), a column gives
+each component's share of the last ``--before-termination`` steps before it.
+
 Usage: python scripts/final_mixture.py logs/results-dmc/hmp_nkcd/<run>/<env>.zip --env sb3_hmp/dmc-cartpole-swingup-v0
-    [--steps 1000] [--seed 0]
+    [--steps 1000] [--seed 0] [--episodes 1] [--info-keys torque_cost forward_velocity] [--before-termination 25]
 """
 
 import argparse
 import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -58,38 +65,88 @@ def em_target_moments(model: HMP, observation: th.Tensor, n_samples: int = N_ACT
     return moments
 
 
-def final_mixture(model: HMP, env: gym.Env, n_steps: int, seed: int) -> tuple[str, float]:
-    """:return: A markdown table of the components along one deterministic episode, and the episode's return."""
-    observation, _ = env.reset(seed=seed)
+@dataclass
+class EpisodeOutcome:
+    """How one deterministic episode ended."""
+
+    episode_return: float
+    length: int
+    terminated: bool
+
+
+def _numeric_info(info: dict, info_keys: Sequence[str]) -> list[float]:
+    missing = [key for key in info_keys if not isinstance(info.get(key), (int, float, np.number))]
+    if missing:
+        numeric = sorted(key for key, value in info.items() if isinstance(value, (int, float, np.number)))
+        raise ValueError(f"--info-keys {' '.join(missing)}: not a number in this env's step info. It has: {numeric}")
+    return [float(info[key]) for key in info_keys]
+
+
+def final_mixture(
+    model: HMP,
+    env: gym.Env,
+    n_steps: int,
+    seed: int,
+    info_keys: Sequence[str] = (),
+    n_episodes: int = 1,
+    before_termination: int = 25,
+) -> tuple[str, list[EpisodeOutcome]]:
+    """
+    :param n_steps: Most steps per episode.
+    :param seed: Reset seed of the first episode; episode k uses ``seed + k``.
+    :param info_keys: Numeric ``info`` entries to average per component over the steps it chose.
+    :param n_episodes: Episodes pooled into the table.
+    :param before_termination: Steps before a termination over which each component's share is given.
+    :return: A markdown table of the components over the deterministic episodes, and how each episode ended.
+    """
     names = model.actor.component_names()
-    selector, chosen, spreads, em_moments, episode_return = [], [], [], [], 0.0
-    for _ in range(n_steps):
-        observation_tensor, _ = model.policy.obs_to_tensor(observation)
-        with th.no_grad():
-            mixture = model.actor(observation_tensor)
-            action, component = model.policy.deterministic_action(observation_tensor)
-            selector.append(mixture.selector_log_probs.exp()[0].numpy())
-            spreads.append(model.actor.spreads(mixture).numpy())
-        em_moments.append(em_target_moments(model, observation_tensor))
-        chosen.append(int(component[0]))
-        observation, reward, terminated, truncated, _ = env.step(model.policy.unscale_action(action.numpy())[0])
-        episode_return += float(reward)
-        if terminated or truncated:
-            break
+    selector, chosen, spreads, em_moments, info_values, last_choices = [], [], [], [], [], []
+    outcomes = []
+    for episode in range(n_episodes):
+        observation, _ = env.reset(seed=seed + episode)
+        episode_choices, episode_return, terminated = [], 0.0, False
+        for _ in range(n_steps):
+            observation_tensor, _ = model.policy.obs_to_tensor(observation)
+            with th.no_grad():
+                mixture = model.actor(observation_tensor)
+                action, component = model.policy.deterministic_action(observation_tensor)
+                selector.append(mixture.selector_log_probs.exp()[0].numpy())
+                spreads.append(model.actor.spreads(mixture).numpy())
+            em_moments.append(em_target_moments(model, observation_tensor))
+            episode_choices.append(int(component[0]))
+            observation, reward, terminated, truncated, info = env.step(model.policy.unscale_action(action.numpy())[0])
+            info_values.append(_numeric_info(info, info_keys))
+            episode_return += float(reward)
+            if terminated or truncated:
+                break
+        chosen += episode_choices
+        if terminated:
+            last_choices += episode_choices[-before_termination:]
+        outcomes.append(EpisodeOutcome(episode_return, len(episode_choices), bool(terminated)))
     mean_spreads = dict(zip(model.actor.spread_names(), np.mean(spreads, axis=0), strict=True))
-    shares = np.bincount(chosen, minlength=len(names)) / len(chosen)
-    lines = [
-        "| component | mean selector probability | deterministic choice | spread | E-step sigma / sigma (flat weights) |",
-        "|---|---:|---:|---|---|",
-    ]
+    chosen_array, info_array = np.array(chosen), np.array(info_values).reshape(len(chosen), len(info_keys))
+    shares = np.bincount(chosen_array, minlength=len(names)) / len(chosen)
+    header = "| component | mean selector probability | deterministic choice | spread | E-step sigma / sigma (flat weights) |"
+    header += "".join(f" mean {key} when chosen |" for key in info_keys)
+    if last_choices:
+        header += f" share of the last {before_termination} steps before a termination |"
+    lines = [header, "|---|---:|---:|---|---|" + "---:|" * (len(info_keys) + bool(last_choices))]
     for index, name in enumerate(names):
         spread = ", ".join(f"{key.split('/')[1]} {value:.3g}" for key, value in mean_spreads.items() if key.startswith(name))
         asked = ""
         if name in em_moments[0]:
             sums = np.sum([moments[name] for moments in em_moments], axis=0)
             asked = f"{np.sqrt(sums[0] / sums[1]):.3f} ({np.sqrt(sums[2] / sums[3]):.3f})"
-        lines.append(f"| {name} | {np.mean(selector, axis=0)[index]:.3f} | {shares[index]:.3f} | {spread} | {asked} |")
-    return "\n".join(lines) + "\n", episode_return
+        row = f"| {name} | {np.mean(selector, axis=0)[index]:.3f} | {shares[index]:.3f} | {spread} | {asked} |"
+        own_steps = chosen_array == index
+        if own_steps.any():
+            row += "".join(f" {value:.3g} |" for value in info_array[own_steps].mean(0))
+        else:
+            row += " |" * len(info_keys)
+        if last_choices:
+            row += f" {np.mean(np.array(last_choices) == index):.3f} |"
+        lines.append(row)
+    return "\n".join(lines) + "\n", outcomes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,14 +155,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", required=True, help="Gymnasium id (sb3_hmp.envs is imported)")
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=int, default=1, help="episodes pooled, from seeds seed, seed + 1, ...")
+    parser.add_argument("--info-keys", nargs="*", default=[], help="numeric step-info entries to average per component")
+    parser.add_argument("--before-termination", type=int, default=25, help="steps before a termination to count choices over")
     args = parser.parse_args(argv)
     if not args.model.is_file():
         parser.error(f"{args.model}: no such model file. Pass the .zip of a trained HMP run.")
+    for name in ("steps", "episodes", "before_termination"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} {getattr(args, name)}: must be at least 1.")
     import sb3_hmp.envs  # noqa: F401
 
     th.set_num_threads(1)
-    table, episode_return = final_mixture(HMP.load(args.model, device="cpu"), gym.make(args.env), args.steps, args.seed)
-    print(f"{args.model} on {args.env}, one deterministic episode (seed {args.seed}): return {episode_return:.1f}\n")
+    model, env = HMP.load(args.model, device="cpu"), gym.make(args.env)
+    try:
+        table, outcomes = final_mixture(
+            model, env, args.steps, args.seed, args.info_keys, args.episodes, args.before_termination
+        )
+    except ValueError as error:
+        parser.error(str(error))
+    episodes = ", ".join(
+        f"{outcome.episode_return:.1f} in {outcome.length} steps{' (terminated)' if outcome.terminated else ''}"
+        for outcome in outcomes
+    )
+    print(f"{args.model} on {args.env}, {args.episodes} deterministic episode(s) from seed {args.seed}: {episodes}\n")
     print(table)
     return 0
 

@@ -65,3 +65,88 @@ def test_flat_weights_ask_for_the_current_sigma_inside_a_mixture():
     observation, _ = model.policy.obs_to_tensor(gym.make("Pendulum-v1").reset(seed=0)[0])
     _, _, flat, flat_sum = final_mixture.em_target_moments(model, observation, n_samples=40_000)["0_gaussian"]
     assert np.sqrt(flat / flat_sum) == pytest.approx(1.0, rel=0.03)
+
+
+class _ActionInfo(gym.Wrapper):
+    """Pendulum that reports the torque it applied, and terminates after ``episode_steps`` steps."""
+
+    def __init__(self, episode_steps: int):
+        super().__init__(gym.make("Pendulum-v1"))
+        self.episode_steps, self.steps = episode_steps, 0
+
+    def reset(self, **kwargs):
+        self.steps = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        observation, reward, _, truncated, info = self.env.step(action)
+        self.steps += 1
+        return observation, reward, self.steps >= self.episode_steps, truncated, {**info, "abs_torque": abs(float(action[0]))}
+
+
+def _nc2_favouring(component: int) -> HMP:
+    model = HMP("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(components="NC2"), seed=0)
+    with th.no_grad():
+        model.actor.selector_net[-1].bias.copy_(th.tensor([20.0, -20.0] if component == 0 else [-20.0, 20.0]))
+    return model
+
+
+def _rows(table: str) -> dict[str, list[str]]:
+    cells = [[cell.strip() for cell in line.strip().strip("|").split("|")] for line in table.splitlines()[2:]]
+    return {row[0]: row for row in cells}
+
+
+def test_info_means_and_the_steps_before_a_termination_belong_to_the_component_that_acted():
+    # Pendulum's torque bound is 2: the bang-bang head's modes are its two bins, -2 and 2, so every step it acts
+    # applies |torque| 2 exactly; the untrained Gaussian's mode (its mean, near 0) stays inside the bound.
+    env = _ActionInfo(episode_steps=10)
+    table, outcomes = final_mixture.final_mixture(_nc2_favouring(1), env, 50, seed=3, info_keys=["abs_torque"], n_episodes=2)
+    rows = _rows(table)
+    assert "mean abs_torque when chosen" in table.splitlines()[0]
+    assert float(rows["1_categorical"][2]) == pytest.approx(1.0)
+    assert float(rows["1_categorical"][5]) == pytest.approx(2.0, abs=1e-6)
+    assert rows["0_gaussian"][5] == ""  # never chosen: no mean
+    assert float(rows["1_categorical"][6]) == pytest.approx(1.0)
+    assert float(rows["0_gaussian"][6]) == pytest.approx(0.0)
+    assert [(outcome.length, outcome.terminated) for outcome in outcomes] == [(10, True), (10, True)]
+
+    table, _ = final_mixture.final_mixture(_nc2_favouring(0), env, 50, seed=3, info_keys=["abs_torque"])
+    rows = _rows(table)
+    assert float(rows["0_gaussian"][2]) == pytest.approx(1.0)
+    assert 0.0 <= float(rows["0_gaussian"][5]) < 1.0
+    assert float(rows["0_gaussian"][6]) == pytest.approx(1.0)
+
+
+def test_the_episodes_are_pooled_and_each_one_is_reported():
+    # Each episode's return, summed independently from a rerun of the same deterministic policy and seeds.
+    model, env = _nc2_favouring(0), _ActionInfo(episode_steps=1000)
+    _, outcomes = final_mixture.final_mixture(model, env, 20, seed=5, n_episodes=3)
+    for episode, outcome in enumerate(outcomes):
+        observation, _ = env.reset(seed=5 + episode)
+        expected = 0.0
+        for _ in range(20):
+            action, _ = model.predict(observation, deterministic=True)
+            observation, reward, *_ = env.step(action)
+            expected += float(reward)
+        assert (outcome.length, outcome.terminated) == (20, False)
+        assert outcome.episode_return == pytest.approx(expected, rel=1e-5)
+    assert len({round(outcome.episode_return, 3) for outcome in outcomes}) == 3  # three different seeds
+
+
+def test_an_info_key_the_env_lacks_is_named_with_the_ones_it_has(tmp_path):
+    model = _nc2_favouring(0)
+    with pytest.raises(ValueError, match=r"--info-keys torque_cost: .* It has: \['abs_torque'\]"):
+        final_mixture.final_mixture(model, _ActionInfo(5), 5, seed=0, info_keys=["torque_cost"])
+    model.save(tmp_path / "model")
+    for bad in (["--info-keys", "torque_cost"], ["--episodes", "0"], ["--before-termination", "0"]):
+        with pytest.raises(SystemExit):
+            final_mixture.main([str(tmp_path / "model.zip"), "--env", "Pendulum-v1", *bad])
+
+
+def test_the_command_line_prints_every_episode(tmp_path, capsys):
+    _nc2_favouring(1).save(tmp_path / "model")
+    assert final_mixture.main([str(tmp_path / "model.zip"), "--env", "Pendulum-v1", "--steps", "7", "--episodes", "2"]) == 0
+    output = capsys.readouterr().out
+    assert "2 deterministic episode(s) from seed 0" in output
+    assert output.count("in 7 steps") == 2
+    assert "| 1_categorical | " in output
