@@ -38,10 +38,15 @@ sb3_hmp/dmc-humanoid-run-v0:
   n_timesteps: !!float 5e6
 
 # ANYmal C walk and run (PD position targets, 1000-step episodes).
-sb3_hmp/anymal-walk-v0: &anymal
+sb3_hmp/anymal-run-v0: &anymal
   <<: *dmc
   n_timesteps: !!float 2e6
-sb3_hmp/anymal-run-v0: *anymal
+# Walk: one narrow Gaussian (N0.3), measured at 100k env steps, seed 0 (docs/results.md, "Robustness"): five of five
+# deterministic episodes last 1000 steps at 1.07-1.14 m/s, return 94.8 against SAC's 31.6; NC2 falls in 4 of 5
+# (-5.5). NKCD and the sigma mixture have not been run on ANYmal; run keeps the Control Suite's NKCD, unmeasured.
+sb3_hmp/anymal-walk-v0:
+  <<: *anymal
+  policy_kwargs: "dict(components='N0.3', critic_net_arch=[256, 256])"
 
 # Metaworld v3 (MT1, random goals, 500-step episodes); is_success goes to the monitor files for the plots.
 sb3_hmp/metaworld-reach-v3: &metaworld
