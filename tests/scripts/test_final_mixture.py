@@ -150,3 +150,27 @@ def test_the_command_line_prints_every_episode(tmp_path, capsys):
     assert "2 deterministic episode(s) from seed 0" in output
     assert output.count("in 7 steps") == 2
     assert "| 1_categorical | " in output
+
+
+def test_the_steps_before_a_termination_are_the_last_ones_of_terminated_episodes_only():
+    # The component is forced by step: the Gaussian for an episode's first 7 steps, the categorical after. With
+    # 10-step episodes, the last 3 steps are the categorical's alone; the first 3 would be the Gaussian's.
+    model = _nc2_favouring(0)
+    deterministic_action, step = model.policy.deterministic_action, [0]
+
+    def by_step(observation):
+        action, _ = deterministic_action(observation)
+        component = th.tensor([0 if step[0] % 10 < 7 else 1])
+        step[0] += 1
+        return action, component
+
+    model.policy.deterministic_action = by_step
+    table, _ = final_mixture.final_mixture(model, _ActionInfo(10), 50, seed=0, n_episodes=2, before_termination=3)
+    rows = _rows(table)
+    assert float(rows["0_gaussian"][2]) == pytest.approx(0.7)
+    assert float(rows["1_categorical"][5]) == pytest.approx(1.0)
+    assert float(rows["0_gaussian"][5]) == pytest.approx(0.0)
+
+    # Truncated episodes (the step limit, not a termination) give no such column.
+    table, _ = final_mixture.final_mixture(_nc2_favouring(0), _ActionInfo(1000), 10, seed=0, before_termination=3)
+    assert "before a termination" not in table.splitlines()[0]
