@@ -7,9 +7,11 @@ deterministic policy (falling is a failure even at a return near zero), and for 
 activation per component at 10k, 50k and 100k env steps, read from the run's own training log. Below each table,
 every mixture beside its members: the ratio to the best member's final return, the members that fail (final return
 below 0.5 x the best member's; on ANYmal also falling before the episode ends or walking slower than 0.3 m/s), and
-whether the mixture ends above the midpoint between each failing member and the best one. On ANYmal, every finished
-HMP run is also checked against issue 24's bar for the preset to recommend there: every deterministic episode lasts
-1000 steps at more than 0.5 m/s, and the final return is at least SAC's of the same seed.
+whether the mixture ends above the midpoint between each failing member and the best one. While a member still runs,
+the best member's final is at least the best finished member's, so the 0.9 target is reported as already missed where
+that bound decides it; it is never reported met early. On ANYmal, every finished HMP run is also checked against
+issue 24's bar for the preset to recommend there: every deterministic episode lasts 1000 steps at more than 0.5 m/s,
+and the final return is at least SAC's of the same seed.
 
 With ``-f``, the small files of every run under the log folder (evaluations, monitor, configuration, training time)
 are copied to ``--results``, with ``selector_activation.json`` from the run's stdout logs and, for a finished ANYmal
@@ -300,6 +302,28 @@ def task_table(env_id: str, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def decided_early(mixture_row: dict, members: dict[str, dict | None]) -> str:
+    """
+    The best member's final return is at least that of the best finished one, so the 0.9 target can already be missed
+    while a member still runs; it cannot yet be met, nor the midpoint be placed.
+
+    :param mixture_row: The finished mixture run.
+    :param members: Each member's finished run of the same seed, or None.
+    :return: ``"; target >= 0.9 already missed: ..."``, or an empty string where the target is still open.
+    """
+    finals = {name: member_row["final"] for name, member_row in members.items() if member_row is not None}
+    if not finals:
+        return ""
+    best_name = max(finals, key=finals.__getitem__)
+    bound, mixture = finals[best_name], mixture_row["final"]
+    if bound <= 0 or mixture >= 0.9 * bound:
+        return ""
+    return (
+        f"; target >= 0.9 already missed: finished member {best_name} ends at {bound:.1f}, so the mixture "
+        f"({mixture:.1f}) needs at least {0.9 * bound:.1f}, a gap of {0.9 * bound - mixture:.1f} or more"
+    )
+
+
 def mixture_checks(rows: list[dict]) -> list[str]:
     """
     :param rows: The grid's own runs after the earlier ones: of two finished runs of one learner and seed, the later
@@ -314,7 +338,8 @@ def mixture_checks(rows: list[dict]) -> list[str]:
         members = {member: finished.get((member, seed)) for member in MIXTURES[algo]}
         missing = [member for member, member_row in members.items() if member_row is None]
         if missing:
-            lines.append(f"- {algo}, seed {seed}: members not finished yet ({', '.join(missing)}).")
+            waiting = f"- {algo}, seed {seed}: members not finished yet ({', '.join(missing)})"
+            lines.append(waiting + decided_early(row, members) + ".")
             continue
         finals = {name: member_row["final"] for name, member_row in members.items() if member_row is not None}
         best_name, worst_name = max(finals, key=finals.__getitem__), min(finals, key=finals.__getitem__)

@@ -105,10 +105,37 @@ def test_a_mixture_is_checked_against_its_best_member_and_the_midpoint_of_a_fail
         "- hmp_nc2, seed 0: final 560.0; best member hmp_n0.3 600.0 (ratio 0.93; target >= 0.9: met); worst member "
         "hmp_c2 200.0 (ratio 2.80); hmp_c2 fails (final 200 < 0.5 x best 600): midpoint 400.0, mixture above: met." in text
     )
-    # The sigma mixture waits for its members; the unfinished run is listed as such.
-    assert "- hmp_std_mix, seed 0: members not finished yet (hmp_mpo, hmp_std3.0)." in text
+    # The sigma mixture waits for its members, but its finished member hmp_n0.3 (= hmp_std0.3) already decides the 0.9
+    # target: 350 < 0.9 x 600. The unfinished run is listed as such.
+    assert (
+        "- hmp_std_mix, seed 0: members not finished yet (hmp_mpo, hmp_std3.0); target >= 0.9 already missed: finished "
+        "member hmp_n0.3 ends at 600.0, so the mixture (350.0) needs at least 540.0, a gap of 190.0 or more." in text
+    )
     assert "| hmp_mpo (= hmp_std1.0) | 0 | 100000 | 400.0 |" not in text
     assert "| hmp_mpo (= hmp_std1.0) | 0 | 100000 (unfinished) | 400.0 | 400.0 | 250.0 |" in text
+
+
+def test_a_finished_member_can_decide_the_09_target_before_the_others_finish(tmp_path):
+    results = tmp_path / "results"
+    make_run(results, "hmp_nc2", FINGER, [300.0, 400.0])
+    make_run(results, "hmp_n0.3", FINGER, [300.0, 500.0])  # 400 < 0.9 x 500 = 450: missed, whatever hmp_c2 ends at
+    make_run(results, "hmp_c2", FINGER, [300.0, 900.0], finished=False)
+    make_run(results, "hmp_std_mix", FINGER, [300.0, 460.0])
+    make_run(results, "hmp_std3.0", FINGER, [300.0, 500.0])  # its members' best so far 500: 460 >= 450, still open
+    make_run(results, "hmp_nc2", FINGER, [-9.0, -6.0], seed=1, run_id=2)
+    make_run(results, "hmp_n0.3", FINGER, [-9.0, -5.0], seed=1, run_id=2)  # no positive bound: open
+    document = tmp_path / "results.md"
+    document.write_text(f"{robustness_table.BEGIN}\n{robustness_table.END}\n")
+
+    assert robustness_table.main(["--results", str(results), "--doc", str(document), "--steps", "100000"]) == 0
+
+    text = document.read_text()
+    assert (
+        "- hmp_nc2, seed 0: members not finished yet (hmp_c2); target >= 0.9 already missed: finished member hmp_n0.3 "
+        "ends at 500.0, so the mixture (400.0) needs at least 450.0, a gap of 50.0 or more." in text
+    )
+    assert "- hmp_std_mix, seed 0: members not finished yet (hmp_mpo)." in text
+    assert "- hmp_nc2, seed 1: members not finished yet (hmp_c2)." in text
 
 
 def test_on_anymal_falling_or_walking_slowly_fails_a_member():
