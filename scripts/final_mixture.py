@@ -13,10 +13,13 @@ samplers), printed beside it as a check.
 ``--info-keys`` adds, per component, the mean of those numeric ``info`` entries over the steps whose deterministic
 action is that component's (on ANYmal ``torque_cost`` and ``forward_velocity``), and ``--episodes`` pools the table
 over episodes from seeds ``seed``, ``seed + 1``, ...; where an episode terminates (on ANYmal, a fall), a column gives
-each component's share of the last ``--before-termination`` steps before it.
+each component's share of the last ``--before-termination`` steps before it. ``--only NAME`` acts with that
+component's mode at every step whatever the selector says (the other columns are still measured), to tell whether a
+member inside the mixture fails on its own or only through the selector's choices.
 
 Usage: python scripts/final_mixture.py logs/results-dmc/hmp_nkcd/<run>/<env>.zip --env sb3_hmp/dmc-cartpole-swingup-v0
     [--steps 1000] [--seed 0] [--episodes 1] [--info-keys torque_cost forward_velocity] [--before-termination 25]
+    [--only 0_gaussian]
 """
 
 import argparse
@@ -90,6 +93,7 @@ def final_mixture(
     info_keys: Sequence[str] = (),
     n_episodes: int = 1,
     before_termination: int = 25,
+    only: str | None = None,
 ) -> tuple[str, list[EpisodeOutcome]]:
     """
     :param n_steps: Most steps per episode.
@@ -97,9 +101,12 @@ def final_mixture(
     :param info_keys: Numeric ``info`` entries to average per component over the steps it chose.
     :param n_episodes: Episodes pooled into the table.
     :param before_termination: Steps before a termination over which each component's share is given.
+    :param only: A component's name: it acts with its mode at every step instead of ``deterministic_action``'s choice.
     :return: A markdown table of the components over the deterministic episodes, and how each episode ended.
     """
     names = model.actor.component_names()
+    if only is not None and only not in names:
+        raise ValueError(f"--only {only}: no such component. This model has: {names}")
     selector, chosen, spreads, em_moments, info_values, last_choices = [], [], [], [], [], []
     outcomes = []
     for episode in range(n_episodes):
@@ -109,7 +116,10 @@ def final_mixture(
             observation_tensor, _ = model.policy.obs_to_tensor(observation)
             with th.no_grad():
                 mixture = model.actor(observation_tensor)
-                action, component = model.policy.deterministic_action(observation_tensor)
+                if only is None:
+                    action, component = model.policy.deterministic_action(observation_tensor)
+                else:
+                    action, component = model.actor.component_modes(mixture)[names.index(only)], th.tensor([names.index(only)])
                 selector.append(mixture.selector_log_probs.exp()[0].numpy())
                 spreads.append(model.actor.spreads(mixture).numpy())
             em_moments.append(em_target_moments(model, observation_tensor))
@@ -158,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=1, help="episodes pooled, from seeds seed, seed + 1, ...")
     parser.add_argument("--info-keys", nargs="*", default=[], help="numeric step-info entries to average per component")
     parser.add_argument("--before-termination", type=int, default=25, help="steps before a termination to count choices over")
+    parser.add_argument("--only", help="a component's name (e.g. 0_gaussian): act with its mode at every step")
     args = parser.parse_args(argv)
     if not args.model.is_file():
         parser.error(f"{args.model}: no such model file. Pass the .zip of a trained HMP run.")
@@ -170,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     model, env = HMP.load(args.model, device="cpu"), gym.make(args.env)
     try:
         table, outcomes = final_mixture(
-            model, env, args.steps, args.seed, args.info_keys, args.episodes, args.before_termination
+            model, env, args.steps, args.seed, args.info_keys, args.episodes, args.before_termination, args.only
         )
     except ValueError as error:
         parser.error(str(error))
@@ -178,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{outcome.episode_return:.1f} in {outcome.length} steps{' (terminated)' if outcome.terminated else ''}"
         for outcome in outcomes
     )
-    print(f"{args.model} on {args.env}, {args.episodes} deterministic episode(s) from seed {args.seed}: {episodes}\n")
+    acting = f", every action {args.only}'s mode" if args.only else ""
+    print(f"{args.model} on {args.env}, {args.episodes} deterministic episode(s) from seed {args.seed}{acting}: {episodes}\n")
     print(table)
     return 0
 

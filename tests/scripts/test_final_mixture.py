@@ -174,3 +174,29 @@ def test_the_steps_before_a_termination_are_the_last_ones_of_terminated_episodes
     # Truncated episodes (the step limit, not a termination) give no such column.
     table, _ = final_mixture.final_mixture(_nc2_favouring(0), _ActionInfo(1000), 10, seed=0, before_termination=3)
     assert "before a termination" not in table.splitlines()[0]
+
+
+def test_only_acts_with_the_named_components_mode_whatever_the_selector_prefers(tmp_path, capsys):
+    # The selector puts all its weight on the Gaussian, but the bang-bang head acts: its modes are Pendulum's torque
+    # bounds, so every step applies |torque| 2 exactly, and the selector column still reports the Gaussian's weight.
+    model = _nc2_favouring(0)
+    table, _ = final_mixture.final_mixture(
+        model, _ActionInfo(1000), 12, seed=0, info_keys=["abs_torque"], only="1_categorical"
+    )
+    rows = _rows(table)
+    assert float(rows["1_categorical"][2]) == pytest.approx(1.0)
+    assert float(rows["1_categorical"][5]) == pytest.approx(2.0, abs=1e-6)
+    assert float(rows["0_gaussian"][1]) == pytest.approx(1.0, abs=1e-6)
+
+    with pytest.raises(
+        ValueError, match=r"--only 2_gaussian: no such component. This model has: \['0_gaussian', '1_categorical'\]"
+    ):
+        final_mixture.final_mixture(model, _ActionInfo(5), 5, seed=0, only="2_gaussian")
+    model.save(tmp_path / "model")
+    assert (
+        final_mixture.main([str(tmp_path / "model.zip"), "--env", "Pendulum-v1", "--steps", "3", "--only", "1_categorical"])
+        == 0
+    )
+    assert "every action 1_categorical's mode" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        final_mixture.main([str(tmp_path / "model.zip"), "--env", "Pendulum-v1", "--only", "gaussian"])
