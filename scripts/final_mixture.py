@@ -107,6 +107,7 @@ def final_mixture(
     names = model.actor.component_names()
     if only is not None and only not in names:
         raise ValueError(f"--only {only}: no such component. This model has: {names}")
+    forced = None if only is None else names.index(only)
     selector, chosen, spreads, em_moments, info_values, last_choices = [], [], [], [], [], []
     outcomes = []
     for episode in range(n_episodes):
@@ -116,10 +117,10 @@ def final_mixture(
             observation_tensor, _ = model.policy.obs_to_tensor(observation)
             with th.no_grad():
                 mixture = model.actor(observation_tensor)
-                if only is None:
+                if forced is None:
                     action, component = model.policy.deterministic_action(observation_tensor)
                 else:
-                    action, component = model.actor.component_modes(mixture)[names.index(only)], th.tensor([names.index(only)])
+                    action, component = model.actor.component_modes(mixture)[forced], th.tensor([forced])
                 selector.append(mixture.selector_log_probs.exp()[0].numpy())
                 spreads.append(model.actor.spreads(mixture).numpy())
             em_moments.append(em_target_moments(model, observation_tensor))
