@@ -8,7 +8,9 @@ sqrt(sum w_j r_j z_j^2 / sum w_j r_j) with z_j = (a_j - mu) / sigma, w_j the E-s
 (eq. 4, plus the action penalty's) and r_j the component's responsibility for a_j. It says where the weighted
 likelihood alone would move sigma, without the trust region: below 1, the trust region is what holds sigma up. With
 flat weights it is 1 up to Monte Carlo error (E_pi[r_i z^2] = pi^H_i when the mixture's densities are those of its
-samplers), printed beside it as a check.
+samplers), printed beside it as a check. Beside it, each component's share of the E-step's weight, sum_j w_j r_j /
+sum_j w_j (``train/estep_share`` in the training logs): the weight that the M-step fits the component to at these
+states, and where the selector's fit moves its probability.
 
 ``--info-keys`` adds, per component, the mean of those numeric ``info`` entries over the steps whose deterministic
 action is that component's (on ANYmal ``torque_cost`` and ``forward_velocity``), and ``--episodes`` pools the table
@@ -34,17 +36,21 @@ import torch as th
 
 from sb3_hmp import HMP
 from sb3_hmp.common.components import GaussianFamily
+from sb3_hmp.common.mpo_losses import component_weight_shares
 from sb3_hmp.hmp.policies import HMPPolicy
 
 N_ACTION_SAMPLES = 1000
 
 
-def em_target_moments(model: HMP, observation: th.Tensor, n_samples: int = N_ACTION_SAMPLES) -> dict[str, np.ndarray]:
+def em_target_moments(
+    model: HMP, observation: th.Tensor, n_samples: int = N_ACTION_SAMPLES
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """
     :param observation: One state, batch of 1.
     :return: Per Gaussian component, [sum_j w_j r_j z_j^2, sum_j w_j r_j] with the E-step weights and the same two
         sums with flat weights, where z_j = (a_j - mu) / sigma is averaged over action dimensions. Summed over states,
-        sqrt(first / second) is the sigma the M-step would fit relative to the current one.
+        sqrt(first / second) is the sigma the M-step would fit relative to the current one. Second, every
+        component's share of the E-step's weight at this state (``train/estep_share`` in the logs), shape [M].
     """
     with th.no_grad():
         mixture = model.actor(observation)
@@ -52,8 +58,9 @@ def em_target_moments(model: HMP, observation: th.Tensor, n_samples: int = N_ACT
         repeated = observation.expand(n_samples, *observation.shape[1:])
         q_values = HMPPolicy.mean_q(model.critic(repeated, actions[:, 0].clamp(-1.0, 1.0))).view(n_samples, 1)
         weights, _ = model.e_step(q_values, actions, mask=th.ones(1))
-        joint = mixture.selector_log_probs.T.unsqueeze(1) + model.actor.component_log_probs(mixture, actions)  # [M, N, 1]
-        responsibilities = joint.softmax(0)
+        component_log_probs = model.actor.component_log_probs(mixture, actions)  # [M, N, 1]
+        responsibilities = (mixture.selector_log_probs.T.unsqueeze(1) + component_log_probs).softmax(0)
+        shares = component_weight_shares(weights, mixture.selector_log_probs, component_log_probs)[:, 0].numpy()
         moments, names, offset = {}, model.actor.component_names(), 0
         for family, size, params in zip(model.actor.families, model.actor.group_sizes, mixture.group_params, strict=True):
             if isinstance(family, GaussianFamily):
@@ -65,7 +72,7 @@ def em_target_moments(model: HMP, observation: th.Tensor, n_samples: int = N_ACT
                         sums += [float((owned * squared_z).sum()), float(owned.sum())]
                     moments[names[offset + member]] = np.array(sums)
             offset += size
-    return moments
+    return moments, shares
 
 
 @dataclass
@@ -108,7 +115,7 @@ def final_mixture(
     if only is not None and only not in names:
         raise ValueError(f"--only {only}: no such component. This model has: {names}")
     forced = None if only is None else names.index(only)
-    selector, chosen, spreads, em_moments, info_values, last_choices = [], [], [], [], [], []
+    selector, chosen, spreads, em_moments, weight_shares, info_values, last_choices = [], [], [], [], [], [], []
     outcomes = []
     for episode in range(n_episodes):
         observation, _ = env.reset(seed=seed + episode)
@@ -123,7 +130,9 @@ def final_mixture(
                     action, component = model.actor.component_modes(mixture)[forced], th.tensor([forced])
                 selector.append(mixture.selector_log_probs.exp()[0].numpy())
                 spreads.append(model.actor.spreads(mixture).numpy())
-            em_moments.append(em_target_moments(model, observation_tensor))
+            moments, state_shares = em_target_moments(model, observation_tensor)
+            em_moments.append(moments)
+            weight_shares.append(state_shares)
             episode_choices.append(int(component[0]))
             observation, reward, terminated, truncated, info = env.step(model.policy.unscale_action(action.numpy())[0])
             info_values.append(_numeric_info(info, info_keys))
@@ -136,19 +145,21 @@ def final_mixture(
         outcomes.append(EpisodeOutcome(episode_return, len(episode_choices), bool(terminated)))
     mean_spreads = dict(zip(model.actor.spread_names(), np.mean(spreads, axis=0), strict=True))
     chosen_array, info_array = np.array(chosen), np.array(info_values).reshape(len(chosen), len(info_keys))
-    shares = np.bincount(chosen_array, minlength=len(names)) / len(chosen)
+    choice_shares = np.bincount(chosen_array, minlength=len(names)) / len(chosen)
     header = "| component | mean selector probability | deterministic choice | spread | E-step sigma / sigma (flat weights) |"
+    header += " mean E-step weight share |"
     header += "".join(f" mean {key} when chosen |" for key in info_keys)
     if last_choices:
         header += f" share of the last {before_termination} steps before a termination |"
-    lines = [header, "|---|---:|---:|---|---|" + "---:|" * (len(info_keys) + bool(last_choices))]
+    lines = [header, "|---|---:|---:|---|---|---:|" + "---:|" * (len(info_keys) + bool(last_choices))]
     for index, name in enumerate(names):
         spread = ", ".join(f"{key.split('/')[1]} {value:.3g}" for key, value in mean_spreads.items() if key.startswith(name))
         asked = ""
         if name in em_moments[0]:
             sums = np.sum([moments[name] for moments in em_moments], axis=0)
             asked = f"{np.sqrt(sums[0] / sums[1]):.3f} ({np.sqrt(sums[2] / sums[3]):.3f})"
-        row = f"| {name} | {np.mean(selector, axis=0)[index]:.3f} | {shares[index]:.3f} | {spread} | {asked} |"
+        row = f"| {name} | {np.mean(selector, axis=0)[index]:.3f} | {choice_shares[index]:.3f} | {spread} | {asked} |"
+        row += f" {np.mean(weight_shares, axis=0)[index]:.3f} |"
         own_steps = chosen_array == index
         if own_steps.any():
             row += "".join(f" {value:.3g} |" for value in info_array[own_steps].mean(0))

@@ -27,6 +27,7 @@ from sb3_hmp.common.model_files import check_model_file
 from sb3_hmp.common.mpo_duals import MPODuals
 from sb3_hmp.common.mpo_losses import (
     action_penalty_cost,
+    component_weight_shares,
     decoupled_mixture_log_probs,
     kl_trust_region_losses,
     masked_mean,
@@ -353,6 +354,7 @@ class HMP(OffPolicyAlgorithm):
             "lambda": [f"train/lambda/{name}" for name in self.constraint_names],
             "kl_over_epsilon": [f"train/kl_over_epsilon/{name}" for name in self.constraint_names],
             "selector_activation": [f"train/selector_activation/{name}" for name in components],
+            "estep_share": [f"train/estep_share/{name}" for name in components],
             "spread": [f"train/spread/{name}" for name in self.actor.spread_names()],
             "selected": [f"rollout/selected_{name}" for name in components],
         }
@@ -622,6 +624,9 @@ class HMP(OffPolicyAlgorithm):
             "multipliers": multipliers.detach(),
             "kl_relative": mean_kl.detach() / self.constraint_epsilons,
             "selector_activation": masked_mean(online_next.selector_log_probs.detach().exp().T, mask),
+            "estep_share": masked_mean(
+                component_weight_shares(weights, target_next.selector_log_probs, target_component_log_probs), mask
+            ),
             "spread": self.actor.spreads(online_next),
         }
 
@@ -638,6 +643,7 @@ class HMP(OffPolicyAlgorithm):
             ("lambda", self._per_constraint(means["multipliers"], np.mean)),
             ("kl_over_epsilon", self._per_constraint(means["kl_relative"], np.max)),
             ("selector_activation", means["selector_activation"]),
+            ("estep_share", means["estep_share"]),
             ("spread", means["spread"]),
         ):
             for key, value in zip(self._log_keys[group], values, strict=True):

@@ -10,6 +10,7 @@ from sb3_hmp.common.mixture import mixture_log_prob
 from sb3_hmp.common.mpo_duals import MPODuals
 from sb3_hmp.common.mpo_losses import (
     action_penalty_cost,
+    component_weight_shares,
     decoupled_mixture_log_probs,
     dual_value,
     kl_trust_region_losses,
@@ -78,6 +79,37 @@ def test_weighted_log_likelihood_loss_matches_a_loop():
     mask = th.tensor([1.0, 0.0, 1.0, 1.0])
     expected = [-sum(weights[j, b] * log_probs[p, j, b] for j in range(5) for b in (0, 2, 3)) / 3 for p in range(3)]
     np.testing.assert_allclose(weighted_log_likelihood_loss(weights, log_probs, mask).numpy(), expected, rtol=1e-5)
+
+
+def test_component_weight_shares_are_the_gradient_split_of_the_weighted_likelihood():
+    # d/d log pi^L_i(a_j|s) of sum_j w_j log sum_k pi^H_k pi^L_k(a_j|s) is w_j r_i(a_j|s): autograd of the mixture
+    # likelihood, written out as a sum over components, gives each component's share without the function's softmax.
+    n_components, n_samples, batch = 3, 6, 4
+    selector = th.randn(batch, n_components).log_softmax(-1)
+    component_log_probs = th.randn(n_components, n_samples, batch, requires_grad=True)
+    weights = th.rand(n_samples, batch) * 2.0
+    mixture = th.log(sum(selector[:, i].exp() * component_log_probs[i].exp() for i in range(n_components)))
+    (weights * mixture).sum().backward()
+    expected = component_log_probs.grad.sum(1) / weights.sum(0)
+    shares = component_weight_shares(weights, selector, component_log_probs.detach())
+    assert shares.shape == (n_components, batch)
+    np.testing.assert_allclose(shares.numpy(), expected.numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(shares.sum(0).numpy(), np.ones(batch), rtol=1e-6)
+
+
+def test_component_weight_shares_with_flat_weights_are_the_selector_probabilities():
+    # E_{a ~ pi}[r_i(a)] = pi^H_i by Bayes' rule: flat weights on the mixture's own samples leave the selector where it is.
+    generator = th.Generator().manual_seed(0)
+    n_samples, selector_probs = 200_000, th.tensor([0.3, 0.7])
+    means, stds = th.tensor([0.0, 1.0]), th.tensor([1.0, 2.0])
+    chosen = th.multinomial(selector_probs, n_samples, replacement=True, generator=generator)
+    actions = means[chosen] + stds[chosen] * th.randn(n_samples, generator=generator)
+    component_log_probs = th.distributions.Normal(means[:, None], stds[:, None]).log_prob(actions).unsqueeze(-1)
+    shares = component_weight_shares(th.ones(n_samples, 1), selector_probs.log()[None], component_log_probs)
+    np.testing.assert_allclose(shares[:, 0].numpy(), selector_probs.numpy(), atol=0.005)
+    # All the weight on the samples above 6, where the wide component dominates: almost all of it is the wide one's.
+    far = (actions > 6.0).float().unsqueeze(-1)
+    assert component_weight_shares(far, selector_probs.log()[None], component_log_probs)[1, 0] > 0.99
 
 
 def test_decoupled_mixture_log_probs_replace_one_component_at_a_time():

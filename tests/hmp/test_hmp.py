@@ -159,11 +159,15 @@ def test_callbacks_progress_bar_and_logged_keys(tmp_path):
         "train/lambda/0_gaussian/mean",
         "train/kl_over_epsilon/1_kumaraswamy/a",
         "train/selector_activation/2_categorical",
+        "train/estep_share/3_discrete_gaussian",
         "train/spread/1_kumaraswamy/b",
         "train/spread/3_discrete_gaussian/entropy",
         "rollout/selected_3_discrete_gaussian",
     ):
         assert key in header, key
+    last_row = dict(zip(header, (tmp_path / "log" / "progress.csv").read_text().splitlines()[-1].split(","), strict=True))
+    shares = [float(value) for key, value in last_row.items() if key.startswith("train/estep_share/")]
+    assert len(shares) == 4 and abs(sum(shares) - 1.0) < 1e-4  # each state's shares sum to 1, so their batch means do
 
 
 @pytest.mark.parametrize("components", ["NKCD", "random:12"])

@@ -53,7 +53,8 @@ def test_the_sigma_the_e_step_asks_for_matches_the_closed_form_of_a_quadratic_cr
     mean = variance * (mu / sigma**2 + 2.0 * a_star / eta)
     expected_ratio = np.sqrt((variance + (mean - mu) ** 2) / sigma**2)
 
-    weighted, weight_sum, flat, flat_sum = final_mixture.em_target_moments(model, observation, n_samples=40_000)["0_gaussian"]
+    moments, _ = final_mixture.em_target_moments(model, observation, n_samples=40_000)
+    weighted, weight_sum, flat, flat_sum = moments["0_gaussian"]
     assert np.sqrt(weighted / weight_sum) == pytest.approx(expected_ratio, rel=0.02)
     assert np.sqrt(flat / flat_sum) == pytest.approx(1.0, rel=0.02)
 
@@ -63,8 +64,27 @@ def test_flat_weights_ask_for_the_current_sigma_inside_a_mixture():
     th.manual_seed(0)
     model = HMP("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(components="NKCD"), seed=0)
     observation, _ = model.policy.obs_to_tensor(gym.make("Pendulum-v1").reset(seed=0)[0])
-    _, _, flat, flat_sum = final_mixture.em_target_moments(model, observation, n_samples=40_000)["0_gaussian"]
+    _, _, flat, flat_sum = final_mixture.em_target_moments(model, observation, n_samples=40_000)[0]["0_gaussian"]
     assert np.sqrt(flat / flat_sum) == pytest.approx(1.0, rel=0.03)
+
+
+def test_the_e_step_weight_goes_to_the_bang_bang_head_when_only_its_bin_scores():
+    # Q(s, a) = -(a - 1)^2 / 0.01 scores only actions at the bound a = 1. Of NC2's samples, the bang-bang head puts
+    # half of its own there exactly, while the Gaussian (std 0.3 about its mean near 0) reaches a > 0.9 about once in
+    # 1000. With an even selector, nearly all of the E-step's weight is the bang-bang head's.
+    model = HMP("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(components="NC2"), action_penalty=False, seed=0)
+    with th.no_grad():
+        model.duals.log_temperature.fill_(inverse_dual_value(1.0))
+    model.critic = lambda observations, actions: (-((actions - 1.0) ** 2) / 0.01,)
+    observation, _ = model.policy.obs_to_tensor(gym.make("Pendulum-v1").reset(seed=0)[0])
+    th.manual_seed(0)
+    _, shares = final_mixture.em_target_moments(model, observation, n_samples=4000)
+    assert model.actor(observation).selector_log_probs.exp()[0, 1].item() == pytest.approx(0.5, abs=0.02)
+    assert shares[1] > 0.97 and shares.sum() == pytest.approx(1.0, abs=1e-5)
+    # A flat critic leaves the weight where the selector is (Bayes' rule: E_pi[r_i] = pi^H_i).
+    model.critic = lambda observations, actions: (th.zeros_like(actions),)
+    _, flat_shares = final_mixture.em_target_moments(model, observation, n_samples=40_000)
+    assert flat_shares[1] == pytest.approx(model.actor(observation).selector_log_probs.exp()[0, 1].item(), abs=0.01)
 
 
 class _ActionInfo(gym.Wrapper):
@@ -104,17 +124,17 @@ def test_info_means_and_the_steps_before_a_termination_belong_to_the_component_t
     rows = _rows(table)
     assert "mean abs_torque when chosen" in table.splitlines()[0]
     assert float(rows["1_categorical"][2]) == pytest.approx(1.0)
-    assert float(rows["1_categorical"][5]) == pytest.approx(2.0, abs=1e-6)
-    assert rows["0_gaussian"][5] == ""  # never chosen: no mean
-    assert float(rows["1_categorical"][6]) == pytest.approx(1.0)
-    assert float(rows["0_gaussian"][6]) == pytest.approx(0.0)
+    assert float(rows["1_categorical"][6]) == pytest.approx(2.0, abs=1e-6)
+    assert rows["0_gaussian"][6] == ""  # never chosen: no mean
+    assert float(rows["1_categorical"][7]) == pytest.approx(1.0)
+    assert float(rows["0_gaussian"][7]) == pytest.approx(0.0)
     assert [(outcome.length, outcome.terminated) for outcome in outcomes] == [(10, True), (10, True)]
 
     table, _ = final_mixture.final_mixture(_nc2_favouring(0), env, 50, seed=3, info_keys=["abs_torque"])
     rows = _rows(table)
     assert float(rows["0_gaussian"][2]) == pytest.approx(1.0)
-    assert 0.0 <= float(rows["0_gaussian"][5]) < 1.0
-    assert float(rows["0_gaussian"][6]) == pytest.approx(1.0)
+    assert 0.0 <= float(rows["0_gaussian"][6]) < 1.0
+    assert float(rows["0_gaussian"][7]) == pytest.approx(1.0)
 
 
 def test_the_episodes_are_pooled_and_each_one_is_reported():
@@ -168,8 +188,8 @@ def test_the_steps_before_a_termination_are_the_last_ones_of_terminated_episodes
     table, _ = final_mixture.final_mixture(model, _ActionInfo(10), 50, seed=0, n_episodes=2, before_termination=3)
     rows = _rows(table)
     assert float(rows["0_gaussian"][2]) == pytest.approx(0.7)
-    assert float(rows["1_categorical"][5]) == pytest.approx(1.0)
-    assert float(rows["0_gaussian"][5]) == pytest.approx(0.0)
+    assert float(rows["1_categorical"][6]) == pytest.approx(1.0)
+    assert float(rows["0_gaussian"][6]) == pytest.approx(0.0)
 
     # Truncated episodes (the step limit, not a termination) give no such column.
     table, _ = final_mixture.final_mixture(_nc2_favouring(0), _ActionInfo(1000), 10, seed=0, before_termination=3)
@@ -185,7 +205,7 @@ def test_only_acts_with_the_named_components_mode_whatever_the_selector_prefers(
     )
     rows = _rows(table)
     assert float(rows["1_categorical"][2]) == pytest.approx(1.0)
-    assert float(rows["1_categorical"][5]) == pytest.approx(2.0, abs=1e-6)
+    assert float(rows["1_categorical"][6]) == pytest.approx(2.0, abs=1e-6)
     assert float(rows["0_gaussian"][1]) == pytest.approx(1.0, abs=1e-6)
 
     with pytest.raises(
