@@ -4,7 +4,8 @@ Issue 24's robustness tables: does a mixture keep the strength of its best membe
 For each task of ``make benchmark-robustness``'s grid, one row per run: final and best evaluation return, the area
 under the curve (the mean of the evaluations), for ANYmal the episode length and forward speed of the final
 deterministic policy (falling is a failure even at a return near zero), and for the mixtures the selector's
-activation per component at 10k, 50k and 100k env steps, read from the run's own training log. Below each table,
+activation per component at 10k, 50k and 100k env steps, read from the run's own training log (with each
+component's share of the E-step's weight beside it, for runs that log ``train/estep_share``). Below each table,
 every mixture beside its members: the ratio to the best member's final return, the members that fail (final return
 below 0.5 x the best member's; on ANYmal also falling before the episode ends or walking slower than 0.3 m/s), and
 whether the mixture ends above the midpoint between each failing member and the best one. While a member still runs,
@@ -56,6 +57,7 @@ ALIASES = {"hmp_n0.3": "hmp_n0.3 (= hmp_std0.3)", "hmp_mpo": "hmp_mpo (= hmp_std
 ACTIVATION_STEPS = (10_000, 50_000, 100_000)
 SELECTOR_FILE = "selector_activation.json"
 SELECTOR_LOG_PREFIX = "train/selector_activation/"  # HMP's logged key per component
+ESTEP_SHARE_LOG_PREFIX = "train/estep_share/"  # each component's share of the E-step's weight (logged since 2026-12-21)
 FINAL_POLICY_FILE = "final_policy.json"
 FAILING_FRACTION = 0.5
 MIN_FORWARD_SPEED = 0.3  # m/s: slower than this on ANYmal is a failing member
@@ -113,18 +115,22 @@ def selector_activations(logs: list[Path], last_step: int) -> dict[str, dict]:
     """
     :param logs: The run's outputs (``stdout_logs``).
     :param last_step: The env steps of the run's last evaluation.
-    :return: ``activations_by_step`` of the ``train/selector_activation`` tables the outputs print.
+    :return: ``activations_by_step`` of the ``train/selector_activation`` tables the outputs print. Where the same
+        table also has ``train/estep_share``, its entry holds those shares as ``estep_share``.
     """
     if not logs:
         return {}
     tables = training_log.join_resumed([path.read_text(errors="replace") for path in logs])
-    prefix = SELECTOR_LOG_PREFIX
-    logged = [
-        (table["time/total_timesteps"], {key[len(prefix) :]: value for key, value in table.items() if key.startswith(prefix)})
-        for table in tables
-        if any(key.startswith(prefix) for key in table)
-    ]
-    return activations_by_step(logged, last_step)
+
+    def logged(prefix: str) -> list[tuple[int, dict[str, float]]]:
+        per_table = [{key[len(prefix) :]: value for key, value in table.items() if key.startswith(prefix)} for table in tables]
+        return [(table["time/total_timesteps"], values) for table, values in zip(tables, per_table, strict=True) if values]
+
+    picked = activations_by_step(logged(SELECTOR_LOG_PREFIX), last_step)
+    for step, shares in activations_by_step(logged(ESTEP_SHARE_LOG_PREFIX), last_step).items():
+        if step in picked and shares["logged_at"] == picked[step]["logged_at"]:
+            picked[step]["estep_share"] = shares["activation"]
+    return picked
 
 
 def training_log_activations(path: Path, last_step: int) -> dict[str, dict]:
@@ -265,14 +271,21 @@ def fails(row: dict, best_final: float) -> list[str]:
 
 
 def activation_cell(activations: dict[str, dict], step: int) -> str:
-    """:return: E.g. ``gaussian 0.80 / categorical 0.20 (at 8000)``, where the log's step is not the column's."""
+    """
+    :return: E.g. ``gaussian 0.80 / categorical 0.20 (at 8000)``, where the log's step is not the column's, and
+        ``gaussian 0.80 (E-step 0.75) / ...`` where the run logged the E-step's weight shares.
+    """
     entry = activations.get(str(step))
     if not entry:
         return ""
     names = {name: name.split("_", 1)[-1] for name in entry["activation"]}
     if len(set(names.values())) < len(names):  # e.g. three Gaussians of different sigma: keep their indices
         names = {name: name for name in names}
-    cell = " / ".join(f"{names[name]} {value:.2f}" for name, value in entry["activation"].items())
+    shares = entry.get("estep_share", {})
+    cell = " / ".join(
+        f"{names[name]} {value:.2f}" + (f" (E-step {shares[name]:.2f})" if name in shares else "")
+        for name, value in entry["activation"].items()
+    )
     return cell if entry["logged_at"] == step else f"{cell} (at {entry['logged_at']})"
 
 

@@ -44,8 +44,9 @@ def make_run(
     return run
 
 
-def sb3_table(steps: int, activations: dict[str, float]) -> str:
+def sb3_table(steps: int, activations: dict[str, float], estep_shares: dict[str, float] | None = None) -> str:
     rows = [f"|    total_timesteps | {steps} |"] + [f"|    selector_activation/{k} | {v} |" for k, v in activations.items()]
+    rows += [f"|    estep_share/{k} | {v} |" for k, v in (estep_shares or {}).items()]
     return "\n".join(["-" * 20, "| time/ |  |", rows[0], "| train/ |  |", *rows[1:], "-" * 20])
 
 
@@ -193,6 +194,25 @@ def test_a_folder_that_is_not_a_grid_is_refused_before_anything_is_written(tmp_p
     with pytest.raises(SystemExit):
         robustness_table.main(["-f", str(tmp_path / "nowhere"), "--results", str(tmp_path / "r"), "--doc", str(document)])
     assert not (tmp_path / "r").exists()
+
+
+def test_the_e_step_shares_logged_with_an_activation_are_shown_beside_it(tmp_path):
+    log = tmp_path / "out.log"
+    log.write_text(
+        "\n".join(
+            [
+                sb3_table(10_000, {"0_gaussian": 0.8, "1_categorical": 0.2}, {"0_gaussian": 0.75, "1_categorical": 0.25}),
+                sb3_table(50_000, {"0_gaussian": 0.6, "1_categorical": 0.4}),  # a run from before the shares were logged
+            ]
+        )
+    )
+    activations = robustness_table.selector_activations([log], last_step=50_000)
+    assert activations["10000"]["estep_share"] == {"0_gaussian": 0.75, "1_categorical": 0.25}
+    assert "estep_share" not in activations["50000"]
+    assert (
+        robustness_table.activation_cell(activations, 10_000) == "gaussian 0.80 (E-step 0.75) / categorical 0.20 (E-step 0.25)"
+    )
+    assert robustness_table.activation_cell(activations, 50_000) == "gaussian 0.60 / categorical 0.40"
 
 
 def test_activations_stop_at_the_runs_last_evaluation(tmp_path):
