@@ -36,7 +36,7 @@ import torch as th
 
 from sb3_hmp import HMP
 from sb3_hmp.common.components import GaussianFamily
-from sb3_hmp.common.mpo_losses import component_weight_shares
+from sb3_hmp.common.mpo_losses import component_weight_shares, posterior_responsibilities
 from sb3_hmp.hmp.policies import HMPPolicy
 
 N_ACTION_SAMPLES = 1000
@@ -59,8 +59,8 @@ def em_target_moments(
         q_values = HMPPolicy.mean_q(model.critic(repeated, actions[:, 0].clamp(-1.0, 1.0))).view(n_samples, 1)
         weights, _ = model.e_step(q_values, actions, mask=th.ones(1))
         component_log_probs = model.actor.component_log_probs(mixture, actions)  # [M, N, 1]
-        responsibilities = (mixture.selector_log_probs.T.unsqueeze(1) + component_log_probs).softmax(0)
-        shares = component_weight_shares(weights, mixture.selector_log_probs, component_log_probs)[:, 0].numpy()
+        responsibilities = posterior_responsibilities(mixture.selector_log_probs, component_log_probs)
+        shares = component_weight_shares(weights, responsibilities)[:, 0].numpy()
         moments, names, offset = {}, model.actor.component_names(), 0
         for family, size, params in zip(model.actor.families, model.actor.group_sizes, mixture.group_params, strict=True):
             if isinstance(family, GaussianFamily):

@@ -87,20 +87,29 @@ def weighted_log_likelihood_loss(weights: th.Tensor, log_probs: th.Tensor, mask:
     return -masked_mean((weights * log_probs).sum(-2), mask)
 
 
-def component_weight_shares(weights: th.Tensor, selector_log_probs: th.Tensor, component_log_probs: th.Tensor) -> th.Tensor:
+def posterior_responsibilities(selector_log_probs: th.Tensor, component_log_probs: th.Tensor) -> th.Tensor:
     """
-    How eq. (8)'s weighted mixture likelihood splits the E-step's weight among the components at each state:
-    sum_j w_j r_i(a_j|s) / sum_j w_j, with r_i(a|s) = pi^H(i|s) pi^L_i(a|s) / pi(a|s) the posterior responsibility of
-    component i for a. The gradient of log pi(a_j|s) reaches component i scaled by r_i(a_j|s), so a share is the
-    weight that component i is fitted to, and the selector's fit moves pi^H(i|s) towards it.
+    r_i(a_j|s) = pi^H(i|s) pi^L_i(a_j|s) / pi(a_j|s), the posterior probability that component i drew a_j.
 
-    :param weights: E-step weights, shape [N, B] (they need not sum to 1: the action penalty's add another 1).
     :param selector_log_probs: log pi^H(i|s), shape [B, M].
     :param component_log_probs: log pi^L_i(a_j|s), shape [M, N, B].
+    :return: Shape [M, N, B], summing to 1 over M, without gradient.
+    """
+    with th.no_grad():
+        return (selector_log_probs.T.unsqueeze(1) + component_log_probs).softmax(0)
+
+
+def component_weight_shares(weights: th.Tensor, responsibilities: th.Tensor) -> th.Tensor:
+    """
+    How eq. (8)'s weighted mixture likelihood splits the E-step's weight among the components at each state:
+    sum_j w_j r_i(a_j|s) / sum_j w_j. The gradient of log pi(a_j|s) reaches component i scaled by r_i(a_j|s), so a
+    share is the weight that component i is fitted to, and the selector's fit moves pi^H(i|s) towards it.
+
+    :param weights: E-step weights, shape [N, B] (they need not sum to 1: the action penalty's add another 1).
+    :param responsibilities: ``posterior_responsibilities``, shape [M, N, B].
     :return: Shares that sum to 1 over M at every state, shape [M, B], without gradient.
     """
     with th.no_grad():
-        responsibilities = (selector_log_probs.T.unsqueeze(1) + component_log_probs).softmax(0)  # [M, N, B]
         return (weights * responsibilities).sum(1) / weights.sum(0)
 
 

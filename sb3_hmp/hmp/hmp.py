@@ -32,6 +32,7 @@ from sb3_hmp.common.mpo_losses import (
     kl_trust_region_losses,
     masked_mean,
     nonparametric_policy_weights,
+    posterior_responsibilities,
     temperature_dual_loss,
     weighted_log_likelihood_loss,
 )
@@ -625,7 +626,10 @@ class HMP(OffPolicyAlgorithm):
             "kl_relative": mean_kl.detach() / self.constraint_epsilons,
             "selector_activation": masked_mean(online_next.selector_log_probs.detach().exp().T, mask),
             "estep_share": masked_mean(
-                component_weight_shares(weights, target_next.selector_log_probs, target_component_log_probs), mask
+                component_weight_shares(
+                    weights, posterior_responsibilities(target_next.selector_log_probs, target_component_log_probs)
+                ),
+                mask,
             ),
             "spread": self.actor.spreads(online_next),
         }

@@ -15,6 +15,7 @@ from sb3_hmp.common.mpo_losses import (
     dual_value,
     kl_trust_region_losses,
     nonparametric_policy_weights,
+    posterior_responsibilities,
     temperature_dual_loss,
     weighted_log_likelihood_loss,
 )
@@ -91,7 +92,7 @@ def test_component_weight_shares_are_the_gradient_split_of_the_weighted_likeliho
     mixture = th.log(sum(selector[:, i].exp() * component_log_probs[i].exp() for i in range(n_components)))
     (weights * mixture).sum().backward()
     expected = component_log_probs.grad.sum(1) / weights.sum(0)
-    shares = component_weight_shares(weights, selector, component_log_probs.detach())
+    shares = component_weight_shares(weights, posterior_responsibilities(selector, component_log_probs.detach()))
     assert shares.shape == (n_components, batch)
     np.testing.assert_allclose(shares.numpy(), expected.numpy(), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(shares.sum(0).numpy(), np.ones(batch), rtol=1e-6)
@@ -105,11 +106,12 @@ def test_component_weight_shares_with_flat_weights_are_the_selector_probabilitie
     chosen = th.multinomial(selector_probs, n_samples, replacement=True, generator=generator)
     actions = means[chosen] + stds[chosen] * th.randn(n_samples, generator=generator)
     component_log_probs = th.distributions.Normal(means[:, None], stds[:, None]).log_prob(actions).unsqueeze(-1)
-    shares = component_weight_shares(th.ones(n_samples, 1), selector_probs.log()[None], component_log_probs)
+    responsibilities = posterior_responsibilities(selector_probs.log()[None], component_log_probs)
+    shares = component_weight_shares(th.ones(n_samples, 1), responsibilities)
     np.testing.assert_allclose(shares[:, 0].numpy(), selector_probs.numpy(), atol=0.005)
     # All the weight on the samples above 6, where the wide component dominates: almost all of it is the wide one's.
     far = (actions > 6.0).float().unsqueeze(-1)
-    assert component_weight_shares(far, selector_probs.log()[None], component_log_probs)[1, 0] > 0.99
+    assert component_weight_shares(far, responsibilities)[1, 0] > 0.99
 
 
 def test_decoupled_mixture_log_probs_replace_one_component_at_a_time():
