@@ -343,6 +343,13 @@ class MixtureActor(nn.Module):
         """
         return mixture_log_prob(mixture.selector_log_probs, self.component_log_probs(mixture, actions))
 
+    def component_samples(self, mixture: MixtureDistribution, n_samples: int) -> th.Tensor:
+        """:return: Actions drawn from every component, shape [M, N, B, D] (no gradient)."""
+        with th.no_grad():
+            return th.cat(
+                [family.sample(params, n_samples) for family, params in zip(self.families, mixture.group_params, strict=True)]
+            )
+
     def sample(self, mixture: MixtureDistribution, n_samples: int) -> tuple[th.Tensor, th.Tensor]:
         """
         Pick a component from the selector, then an action from it.
@@ -350,9 +357,7 @@ class MixtureActor(nn.Module):
         :return: Actions [N, B, D] (no gradient) and the chosen component indices [N, B].
         """
         with th.no_grad():
-            all_samples = th.cat(
-                [family.sample(params, n_samples) for family, params in zip(self.families, mixture.group_params, strict=True)]
-            )  # [M, N, B, D]
+            all_samples = self.component_samples(mixture, n_samples)  # [M, N, B, D]
             chosen = th.distributions.Categorical(logits=mixture.selector_log_probs).sample((n_samples,))  # [N, B]
             index = chosen.unsqueeze(0).unsqueeze(-1).expand(1, *all_samples.shape[1:])
             return all_samples.gather(0, index).squeeze(0), chosen
