@@ -75,7 +75,8 @@ def restore_physics(env: MujocoEnv, snapshot: PhysicsSnapshot) -> None:
     env.data.sensordata[:] = snapshot.sensordata
 
 
-def _observation(env: MujocoEnv) -> np.ndarray:
+def current_observation(env: MujocoEnv) -> np.ndarray:
+    """:return: What ``env`` observes in its current state."""
     return env._get_obs() if hasattr(env, "_get_obs") else env._observation()  # type: ignore[attr-defined]
 
 
@@ -109,7 +110,7 @@ def rollouts(
     n_rollouts = len(envs)
     for env in envs:
         restore_physics(env, snapshot)
-    observations = np.stack([_observation(env) for env in envs])
+    observations = np.stack([current_observation(env) for env in envs])
     returns, lengths = np.zeros(n_rollouts), np.zeros(n_rollouts, dtype=int)
     terminated, active = np.zeros(n_rollouts, dtype=bool), np.ones(n_rollouts, dtype=bool)
     with th.no_grad():

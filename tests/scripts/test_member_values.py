@@ -29,7 +29,7 @@ def test_a_restored_state_replays_the_same_trajectory_in_any_instance(env_id):
     other.reset(seed=5)
     rng = np.random.default_rng(0)
     for _ in range(10):
-        env.step(rng.uniform(-0.3, 0.3, env.action_space.shape) * env.action_space.high)
+        observed = env.step(rng.uniform(-0.3, 0.3, env.action_space.shape) * env.action_space.high)[0]
     snapshot = member_values.save_physics(member_values.mujoco_env(env))
     actions = [rng.uniform(-0.3, 0.3, env.action_space.shape) * env.action_space.high for _ in range(20)]
 
@@ -40,6 +40,8 @@ def test_a_restored_state_replays_the_same_trajectory_in_any_instance(env_id):
     original = replay(env.unwrapped)
     for target in (env, other):
         member_values.restore_physics(member_values.mujoco_env(target), snapshot)
+        # The first action of a rollout is chosen from this observation (on ANYmal it holds the last action).
+        np.testing.assert_array_equal(member_values.current_observation(target.unwrapped), observed)
         np.testing.assert_array_equal(replay(target.unwrapped), original)
 
 
