@@ -180,15 +180,18 @@ def member_values(
         for key, parts in pooled.items()
     }
     lines = [
-        "| first action from | then | critic Q(s, a) | discounted return | Q - return | terminated within the horizon |"
-        " mean steps |",
+        "| first action from | then | critic Q(s, a) | discounted return (s.e. over states) | Q - return |"
+        " terminated within the horizon | mean steps |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for (first_name, then_name), result in merged.items():
         q_value, mean_return = result.first_q.mean(), result.returns.mean()
+        # Rollouts from one state are correlated; the states are the independent draws.
+        state_means = result.returns.reshape(len(snapshots), n_rollouts).mean(1)
+        standard_error = state_means.std(ddof=1) / np.sqrt(len(snapshots)) if len(snapshots) > 1 else float("nan")
         lines.append(
-            f"| {first_name} | {then_name} | {q_value:.2f} | {mean_return:.2f} | {q_value - mean_return:.2f} |"
-            f" {result.terminated.mean():.2f} | {result.lengths.mean():.0f} |"
+            f"| {first_name} | {then_name} | {q_value:.2f} | {mean_return:.2f} ({standard_error:.2f}) |"
+            f" {q_value - mean_return:.2f} | {result.terminated.mean():.2f} | {result.lengths.mean():.0f} |"
         )
     return "\n".join(lines) + "\n", merged
 

@@ -103,6 +103,10 @@ def test_the_rows_match_rollouts_replayed_by_hand_and_the_critic_of_each_first_a
     # Pushing right after a left push ends the episode at another step than pushing left throughout: the rows differ.
     assert merged[("1_gaussian", "mixture")].lengths.tolist() != merged[("1_gaussian", "1_gaussian alone")].lengths.tolist()
     assert len(table.splitlines()) == 2 + len(expected_rows)
+    # The standard error is over the two states' mean returns: |difference| / 2 for two values.
+    row = next(line for line in table.splitlines() if line.startswith("| 1_gaussian | mixture |"))
+    per_state = merged[("1_gaussian", "mixture")].returns.reshape(2, 2).mean(1)
+    assert row.split(" | ")[3] == f"{per_state.mean():.2f} ({abs(per_state[0] - per_state[1]) / 2:.2f})"
 
 
 def test_an_env_whose_state_cannot_be_restored_is_refused_before_loading_the_model(tmp_path):
