@@ -7,6 +7,9 @@ a ~ pi^L_i(.|s), and three numbers are compared:
 - the discounted return of a followed by the mixture, which is what Retrace trains Q towards;
 - the discounted return of a followed by member i alone, i.e. of the member acting on its own from s.
 
+Beside the return, the part of it earned on the step that terminates (on ANYmal the fall's penalty, plus that step's
+reward), to tell how much of a gap comes from ending early.
+
 The first row does the same with the mixture's own first action. Where Q(s, a) matches the return under the mixture
 but member i alone returns much less, the critic gives that member's actions their value under the mixture: the
 update cannot see that the member fails on its own. Returns are summed over ``--horizon`` env steps (gamma per env
@@ -94,6 +97,7 @@ class Rollouts:
 
     first_q: np.ndarray  # [R]
     returns: np.ndarray  # [R], discounted, over the horizon
+    terminal_returns: np.ndarray  # [R], the discounted reward of the terminating step (0 without termination)
     lengths: np.ndarray  # [R], env steps until termination or the horizon
     terminated: np.ndarray  # [R]
 
@@ -111,7 +115,7 @@ def rollouts(
     for env in envs:
         restore_physics(env, snapshot)
     observations = np.stack([current_observation(env) for env in envs])
-    returns, lengths = np.zeros(n_rollouts), np.zeros(n_rollouts, dtype=int)
+    returns, terminal_returns, lengths = np.zeros(n_rollouts), np.zeros(n_rollouts), np.zeros(n_rollouts, dtype=int)
     terminated, active = np.zeros(n_rollouts, dtype=bool), np.ones(n_rollouts, dtype=bool)
     with th.no_grad():
         actions = _actions(model, observations, first).clamp(-1.0, 1.0)
@@ -127,10 +131,12 @@ def rollouts(
                 returns[index] += model.gamma**step * float(reward)
                 lengths[index] += 1
                 terminated[index] = done
+                if done:
+                    terminal_returns[index] = model.gamma**step * float(reward)
             active &= ~terminated
             if not active.any():
                 break
-    return Rollouts(first_q, returns, lengths, terminated)
+    return Rollouts(first_q, returns, terminal_returns, lengths, terminated)
 
 
 def visited_states(model: HMP, env_id: str, n_states: int, every: int, seed: int) -> list[PhysicsSnapshot]:
@@ -181,8 +187,8 @@ def member_values(
     }
     lines = [
         "| first action from | then | critic Q(s, a) | discounted return (s.e. over states) | Q - return |"
-        " terminated within the horizon | mean steps |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        " of the return: terminating steps | terminated within the horizon | mean steps |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for (first_name, then_name), result in merged.items():
         q_value, mean_return = result.first_q.mean(), result.returns.mean()
@@ -191,7 +197,8 @@ def member_values(
         standard_error = state_means.std(ddof=1) / np.sqrt(len(snapshots)) if len(snapshots) > 1 else float("nan")
         lines.append(
             f"| {first_name} | {then_name} | {q_value:.2f} | {mean_return:.2f} ({standard_error:.2f}) |"
-            f" {q_value - mean_return:.2f} | {result.terminated.mean():.2f} | {result.lengths.mean():.0f} |"
+            f" {q_value - mean_return:.2f} | {result.terminal_returns.mean():.2f} | {result.terminated.mean():.2f} |"
+            f" {result.lengths.mean():.0f} |"
         )
     return "\n".join(lines) + "\n", merged
 

@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from gymnasium.envs.mujoco.inverted_pendulum_v5 import InvertedPendulumEnv
 
 import sb3_hmp.envs  # noqa: F401
 from sb3_hmp import HMP
@@ -19,7 +20,20 @@ member_values = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(member_values)
 
 GAMMA = 0.99
-TASK = "InvertedPendulum-v5"  # reward 1 per step, 0 on the step the pole leaves +-0.2 rad; actions in [-3, 3]
+FALL_PENALTY = 7.0
+
+
+class PenalizedInvertedPendulum(InvertedPendulumEnv):
+    """Gymnasium's InvertedPendulum-v5 (reward 1 per step, 0 on the step the pole leaves +-0.2 rad; actions in
+    [-3, 3]) with -7 on that step, so that the terminating step's reward is not 0."""
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        observation, reward, terminated, truncated, info = super().step(action)
+        return observation, float(reward) - FALL_PENALTY * terminated, terminated, truncated, info
+
+
+TASK = "test_member_values/PenalizedInvertedPendulum-v0"
+gym.register(TASK, entry_point=PenalizedInvertedPendulum, max_episode_steps=1000)
 
 
 @pytest.mark.parametrize("env_id", ["sb3_hmp/anymal-walk-v0", TASK])
@@ -65,8 +79,8 @@ def pinned_two_gaussian_model() -> HMP:
     return model
 
 
-def brute_force(pre_steps: int, first: float, then: float, seed: int, horizon: int) -> tuple[float, int, bool]:
-    """Discounted return, steps and termination of the env force sequence, replayed from its reset."""
+def brute_force(pre_steps: int, first: float, then: float, seed: int, horizon: int) -> tuple[float, int, bool, float]:
+    """Discounted return, steps, termination and discounted terminating reward of a force sequence, from the reset."""
     env = gym.make(TASK).unwrapped
     env.reset(seed=seed)
     for _ in range(pre_steps):
@@ -76,8 +90,8 @@ def brute_force(pre_steps: int, first: float, then: float, seed: int, horizon: i
         _, reward, terminated, _, _ = env.step(np.array([3.0 * (first if step == 0 else then)]))
         total += GAMMA**step * reward
         if terminated:
-            return total, step + 1, True
-    return total, horizon, False
+            return total, step + 1, True, GAMMA**step * reward
+    return total, horizon, False, 0.0
 
 
 def test_the_rows_match_rollouts_replayed_by_hand_and_the_critic_of_each_first_action():
@@ -99,6 +113,7 @@ def test_the_rows_match_rollouts_replayed_by_hand_and_the_critic_of_each_first_a
         np.testing.assert_allclose(merged[key].returns, [outcome[0] for outcome in by_hand], rtol=1e-12)
         np.testing.assert_array_equal(merged[key].lengths, [outcome[1] for outcome in by_hand])
         np.testing.assert_array_equal(merged[key].terminated, [outcome[2] for outcome in by_hand])
+        np.testing.assert_allclose(merged[key].terminal_returns, [outcome[3] for outcome in by_hand], rtol=1e-12)
         np.testing.assert_allclose(merged[key].first_q, q_value, rtol=1e-6)
     # Pushing right after a left push ends the episode at another step than pushing left throughout: the rows differ.
     assert merged[("1_gaussian", "mixture")].lengths.tolist() != merged[("1_gaussian", "1_gaussian alone")].lengths.tolist()
