@@ -3,12 +3,10 @@ Tiny rl-zoo runs shared by the zoo, enjoy and plot tests: HMP (a tiny variant se
 SAC on Pendulum-v1, 2 seeds, 300 steps, launched through scripts/run_benchmark.py (which these tests thereby cover).
 """
 
-import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
@@ -102,12 +100,3 @@ def variants_file(zoo_logs: Path) -> Path:
 def run_folders(logs: Path, algo: str) -> list[Path]:
     """:return: The run folders of an algorithm on the test task, sorted by name."""
     return sorted((logs / algo).glob(f"{TASK}_*"))
-
-
-def load_script(name: str) -> ModuleType:
-    """Import ``scripts/<name>.py`` as a module, to call its ``main`` in-process."""
-    spec = importlib.util.spec_from_file_location(f"scripts_{name}", REPO / "scripts" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module

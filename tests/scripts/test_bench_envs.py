@@ -1,6 +1,5 @@
 """scripts/bench_envs.py: one row per environment, with rates and an overhead that agree with each other."""
 
-import importlib.util
 import re
 import subprocess
 import sys
@@ -10,11 +9,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from tests.script_module import load_script
+
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("bench_envs", ROOT / "scripts" / "bench_envs.py")
-assert spec is not None and spec.loader is not None
-bench_envs = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(bench_envs)
+bench_envs = load_script("bench_envs")
 
 
 def test_ours_inside_stops_at_our_metaworld_wrapper_not_at_the_bare_sawyer_env():

@@ -1,7 +1,6 @@
 """scripts/bench_step.py: a row per learner, positive times, and ratios that are the printed times divided."""
 
 import argparse
-import importlib.util
 import json
 import os
 import subprocess
@@ -11,11 +10,10 @@ from pathlib import Path
 import pytest
 import torch as th
 
+from tests.script_module import load_script
+
 ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("bench_step", ROOT / "scripts" / "bench_step.py")
-assert spec is not None and spec.loader is not None
-bench_step = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(bench_step)
+bench_step = load_script("bench_step")
 
 TASK = "sb3_hmp/dmc-cartpole-swingup-v0"
 

@@ -1,8 +1,5 @@
 """scripts/final_mixture.py: shares, probabilities, spreads and the sigma the E-step asks for, along one episode."""
 
-import importlib.util
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,12 +7,9 @@ import torch as th
 
 from sb3_hmp import HMP
 from sb3_hmp.common.mpo_losses import inverse_dual_value
+from tests.script_module import load_script
 
-ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("final_mixture", ROOT / "scripts" / "final_mixture.py")
-assert spec is not None and spec.loader is not None
-final_mixture = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(final_mixture)
+final_mixture = load_script("final_mixture")
 
 
 def test_an_untrained_mixture_is_uniform_and_at_its_initial_spreads(tmp_path):

@@ -1,8 +1,5 @@
 """scripts/member_values.py: the critic's value of each member's actions beside the returns they lead to."""
 
-import importlib.util
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -12,12 +9,9 @@ from gymnasium.envs.mujoco.inverted_pendulum_v5 import InvertedPendulumEnv
 import sb3_hmp.envs  # noqa: F401
 from sb3_hmp import HMP
 from sb3_hmp.hmp.policies import MixtureDistribution
+from tests.script_module import load_script
 
-ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("member_values", ROOT / "scripts" / "member_values.py")
-assert spec is not None and spec.loader is not None
-member_values = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(member_values)
+member_values = load_script("member_values")
 
 GAMMA = 0.99
 FALL_PENALTY = 7.0

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from sb3_hmp.zoo.results import RunRecord
-from tests.zoo_runs import TASK, load_script, run_python, variants_file, zoo_logs  # noqa: F401
+from tests.script_module import load_script
+from tests.zoo_runs import TASK, run_python, variants_file, zoo_logs  # noqa: F401
 
 
 def _assert_non_trivial_png(path, min_width=400):

@@ -1,6 +1,5 @@
 """scripts/results_table.py: small files copied without models, the table's numbers, the anchors, the markers."""
 
-import importlib.util
 import json
 import os
 from pathlib import Path
@@ -10,12 +9,9 @@ import pytest
 import yaml
 
 from sb3_hmp.zoo.results import read_run
+from tests.script_module import load_script
 
-ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("results_table", ROOT / "scripts" / "results_table.py")
-assert spec is not None and spec.loader is not None
-results_table = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(results_table)
+results_table = load_script("results_table")
 
 ENV_ID = "sb3_hmp/dmc-cartpole-swingup-v0"
 

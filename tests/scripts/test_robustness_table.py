@@ -1,6 +1,5 @@
 """scripts/robustness_table.py: final, best and AUC per run, selector activations from the logs, the mixture checks."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -9,11 +8,9 @@ import numpy as np
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("robustness_table", ROOT / "scripts" / "robustness_table.py")
-assert spec is not None and spec.loader is not None
-robustness_table = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(robustness_table)
+from tests.script_module import load_script
+
+robustness_table = load_script("robustness_table")
 
 FINGER = "sb3_hmp/dmc-finger-spin-v0"
 ANYMAL = "sb3_hmp/anymal-walk-v0"

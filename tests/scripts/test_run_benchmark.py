@@ -5,7 +5,8 @@ import subprocess
 
 import pytest
 
-from tests.zoo_runs import REPO, TASK, load_script, zoo_environment, zoo_logs  # noqa: F401
+from tests.script_module import load_script
+from tests.zoo_runs import REPO, TASK, zoo_environment, zoo_logs  # noqa: F401
 
 
 def test_the_grid_is_summarized_in_one_table(zoo_logs):  # noqa: F811

@@ -3,20 +3,14 @@ scripts/score_drift.py: with flat weights and samples from the mixture itself, n
 (mixtures) and at the extremes of each component family (``GRID``).
 """
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 import torch as th
 
 from sb3_hmp.common.components.discrete import DiscreteFamily
 from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION
+from tests.script_module import load_script
 
-ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("score_drift", ROOT / "scripts" / "score_drift.py")
-assert spec is not None and spec.loader is not None
-score_drift = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(score_drift)
+score_drift = load_script("score_drift")
 
 # The bound on every z = mean / SE, each nearly standard normal without drift (20k or 200k independent samples). The
 # tests below check 51 (mixtures) and 90 (GRID) of them: a bound of 3 would fail by chance with probability

@@ -1,16 +1,12 @@
 """scripts/soak.py: a short run writes the samples and a summary; the memory verdict detects growth."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-SOAK_PATH = Path(__file__).resolve().parents[2] / "scripts" / "soak.py"
-spec = importlib.util.spec_from_file_location("soak", SOAK_PATH)
-assert spec is not None and spec.loader is not None
-soak = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(soak)
+from tests.script_module import load_script
+
+soak = load_script("soak")
 
 
 def test_short_soak_run_reports_duals_memory_and_no_non_finite_values(tmp_path):

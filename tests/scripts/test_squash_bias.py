@@ -1,16 +1,11 @@
 """scripts/squash_bias.py: the recording buffer keeps each squashed pair's middle state, action and log-density."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 from gymnasium import spaces
 
-ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("squash_bias", ROOT / "scripts" / "squash_bias.py")
-assert spec is not None and spec.loader is not None
-squash_bias = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(squash_bias)
+from tests.script_module import load_script
+
+squash_bias = load_script("squash_bias")
 
 
 def test_each_row_holds_the_second_step_of_its_pair_and_one_step_rows_hold_none():

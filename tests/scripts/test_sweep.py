@@ -3,7 +3,8 @@
 import pandas as pd
 import pytest
 
-from tests.zoo_runs import TASK, load_script, run_python, tiny_variants_file
+from tests.script_module import load_script
+from tests.zoo_runs import TASK, run_python, tiny_variants_file
 
 
 def test_local_sweep_runs_each_trial_through_rl_zoo_and_gathers_one_table(tmp_path):

@@ -1,17 +1,13 @@
 """scripts/training_log.py reads back what SB3's own stdout logger prints."""
 
-import importlib.util
 import io
-from pathlib import Path
 
 import pytest
 from stable_baselines3.common.logger import HumanOutputFormat, Logger
 
-ROOT = Path(__file__).resolve().parents[2]
-spec = importlib.util.spec_from_file_location("training_log", ROOT / "scripts" / "training_log.py")
-assert spec is not None and spec.loader is not None
-training_log = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(training_log)
+from tests.script_module import load_script
+
+training_log = load_script("training_log")
 
 
 def sb3_output(dumps: list[dict[str, object]]) -> str:
