@@ -79,8 +79,8 @@ def restore_physics(env: MujocoEnv, snapshot: PhysicsSnapshot) -> None:
 
 
 def current_observation(env: MujocoEnv) -> np.ndarray:
-    """:return: What ``env`` observes in its current state."""
-    return env._get_obs() if hasattr(env, "_get_obs") else env._observation()  # type: ignore[attr-defined]
+    """:return: What ``env`` observes in its current state (Gymnasium's MuJoCo envs and ANYmal name it ``_get_obs``)."""
+    return env._get_obs()  # type: ignore[attr-defined]
 
 
 def _actions(model: HMP, observations: np.ndarray, component: int | None) -> th.Tensor:

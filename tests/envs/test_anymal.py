@@ -192,7 +192,7 @@ def test_observation_terms_match_the_state():
     qvel[3:6] = [0.0, 0.0, 0.8]  # body frame
     qvel[6:18] = np.linspace(1.0, 2.0, 12)
     env.set_state(qpos, qvel)
-    observation = env._observation()
+    observation = env._get_obs()
     np.testing.assert_allclose(observation[0:3], 2.0 * np.array([0.0, -1.0, 0.5]), atol=1e-6)
     np.testing.assert_allclose(observation[3:6], 0.25 * np.array([0.0, 0.0, 0.8]), atol=1e-6)
     np.testing.assert_allclose(observation[6:9], [0.0, 0.0, -1.0], atol=1e-6)

@@ -369,7 +369,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         """Nominal stance in rad, in :data:`JOINT_NAMES` order."""
         return DEFAULT_JOINT_ANGLES.copy()
 
-    def _observation(self) -> np.ndarray:
+    def _get_obs(self) -> np.ndarray:
         observation = np.subtract(self._observed_sensors, _OBSERVATION_OFFSET, dtype=np.float32)
         observation *= _OBSERVATION_SCALE
         return observation
@@ -430,7 +430,7 @@ class AnymalEnv(MujocoEnv, EzPickle):
         terminated = scalars[self._upright_index] < self.min_upright or any(scalars[self._touches])
         if terminated:
             reward += self.termination_reward
-        return self._observation(), reward, terminated, forward_velocity, torque_cost, scalars[self._height_index]
+        return self._get_obs(), reward, terminated, forward_velocity, torque_cost, scalars[self._height_index]
 
     def reset_model(self) -> np.ndarray:
         """
@@ -445,4 +445,4 @@ class AnymalEnv(MujocoEnv, EzPickle):
         self.set_state(qpos, np.zeros_like(self.init_qvel))
         self._ctrl[self._actuator_index] = 0.0
         self._last_action_sensor[:] = 0.0
-        return self._observation()
+        return self._get_obs()
