@@ -1,6 +1,6 @@
 """
 What a trained HMP mixture does along one deterministic episode: per component, the selector's mean probability,
-how often the deterministic action is that component's mode, its spread (``train/spread`` in the logs), and for
+how often the deterministic action is that component's point action, its spread (``train/spread`` in the logs), and for
 Gaussian components the standard deviation that the E-step's weights ask for, relative to the current one.
 
 The last is the EM fixed point of a Gaussian component's sigma pooled over the episode's states,
@@ -16,7 +16,7 @@ states, and where the selector's fit moves its probability.
 action is that component's (on ANYmal ``torque_cost`` and ``forward_velocity``), and ``--episodes`` pools the table
 over episodes from seeds ``seed``, ``seed + 1``, ...; where an episode terminates (on ANYmal, a fall), a column gives
 each component's share of the last ``--before-termination`` steps before it. ``--only NAME`` acts with that
-component's mode at every step whatever the selector says (the other columns are still measured), to tell whether a
+component's point action at every step whatever the selector says (the other columns are still measured), to tell whether a
 member inside the mixture fails on its own or only through the selector's choices.
 
 Usage: python scripts/final_mixture.py logs/results-dmc/hmp_nkcd/<run>/<env>.zip --env sb3_hmp/dmc-cartpole-swingup-v0
@@ -108,7 +108,7 @@ def final_mixture(
     :param info_keys: Numeric ``info`` entries to average per component over the steps it chose.
     :param n_episodes: Episodes pooled into the table.
     :param before_termination: Steps before a termination over which each component's share is given.
-    :param only: A component's name: it acts with its mode at every step instead of ``deterministic_action``'s choice.
+    :param only: A component's name: it acts with its point action at every step instead of ``deterministic_action``'s choice.
     :return: A markdown table of the components over the deterministic episodes, and how each episode ended.
     """
     names = model.actor.component_names()
@@ -127,7 +127,7 @@ def final_mixture(
                 if forced is None:
                     action, component = model.policy.deterministic_action(observation_tensor)
                 else:
-                    action, component = model.actor.component_modes(mixture)[forced], th.tensor([forced])
+                    action, component = model.actor.component_point_actions(mixture)[forced], th.tensor([forced])
                 selector.append(mixture.selector_log_probs.exp()[0].numpy())
                 spreads.append(model.actor.spreads(mixture).numpy())
             moments, state_shares = em_target_moments(model, observation_tensor)
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=1, help="episodes pooled, from seeds seed, seed + 1, ...")
     parser.add_argument("--info-keys", nargs="*", default=[], help="numeric step-info entries to average per component")
     parser.add_argument("--before-termination", type=int, default=25, help="steps before a termination to count choices over")
-    parser.add_argument("--only", help="a component's name (e.g. 0_gaussian): act with its mode at every step")
+    parser.add_argument("--only", help="a component's name (e.g. 0_gaussian): act with its point action at every step")
     args = parser.parse_args(argv)
     if not args.model.is_file():
         parser.error(f"{args.model}: no such model file. Pass the .zip of a trained HMP run.")
@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{outcome.episode_return:.1f} in {outcome.length} steps{' (terminated)' if outcome.terminated else ''}"
         for outcome in outcomes
     )
-    acting = f", every action {args.only}'s mode" if args.only else ""
+    acting = f", every action {args.only}'s point action" if args.only else ""
     print(f"{args.model} on {args.env}, {args.episodes} deterministic episode(s) from seed {args.seed}{acting}: {episodes}\n")
     print(table)
     return 0

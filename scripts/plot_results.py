@@ -5,7 +5,7 @@ Paper-style plots and tables from rl-zoo log folders (``<folder>/<algo>/<env>_<i
 - ``aggregate_iqm.png``: IQM of normalized final scores across tasks and seeds, with stratified-bootstrap 95% CIs
   (rliable);
 - ``components_<algo>_<env>.png``: for each HMP run shown (best seed per algorithm and task), the component whose
-  mode acts at each step of one deterministic episode, beside the action (the paper's Figure 2);
+  point action acts at each step of one deterministic episode, beside the action (the paper's Figure 2);
 - ``tsne_<algo>_<env>.png``: a t-SNE of the states of that episode, coloured by the acting component;
 - ``results.md``: final return mean +- std per algorithm and task, and the aggregate IQM with its CI.
 

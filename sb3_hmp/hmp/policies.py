@@ -362,14 +362,13 @@ class MixtureActor(nn.Module):
             index = chosen.unsqueeze(0).unsqueeze(-1).expand(1, *all_samples.shape[1:])
             return all_samples.gather(0, index).squeeze(0), chosen
 
-    def component_modes(self, mixture: MixtureDistribution) -> th.Tensor:
+    def component_point_actions(self, mixture: MixtureDistribution) -> th.Tensor:
         """
-        :return: Every component's most likely action once clipped to the box (``ComponentFamily.mode``, with edge
-            balls as wide as the pseudo-densities' radius), shape [M, B, D].
+        :return: Every component's point action (``ComponentFamily.point_action``: a Gaussian's clipped mean, a
+            Kumaraswamy's median, a discrete head's most likely bin), shape [M, B, D].
         """
-        return th.cat(
-            [family.mode(params, self.ball_radius) for family, params in zip(self.families, mixture.group_params, strict=True)]
-        )
+        groups = zip(self.families, mixture.group_params, strict=True)
+        return th.cat([family.point_action(params) for family, params in groups])
 
     def decoupled_terms(self, online: MixtureDistribution, target: MixtureDistribution, actions: th.Tensor) -> DecoupledTerms:
         """
@@ -465,7 +464,7 @@ class HMPPolicy(BasePolicy):
     :param share_features_extractor: Must be False: the actor and the critic each have their own features extractor.
     :param ball_radius: Radius delta of the pseudo-densities of discrete components (eq. 9).
     :param random_components_seed: Seed of ``"random:K"`` draws.
-    :param deterministic_selector_threshold: ``predict(deterministic=True)`` considers the modes of the components
+    :param deterministic_selector_threshold: ``predict(deterministic=True)`` considers the point actions of the components
         whose selector probability is at least this (and always the selector's favourite), and takes the one with the
         highest Q(s, a).
     :param features_extractor_class: Features extractor, shared by nothing (actor and critic each get one).
@@ -633,27 +632,27 @@ class HMPPolicy(BasePolicy):
 
     def deterministic_action(self, observation: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """
-        The action of ``predict(deterministic=True)``: among the modes (``MixtureActor.component_modes``) of the
-        components whose selector probability is at least ``deterministic_selector_threshold`` (the selector's
-        favourite always among them), the one the critic rates highest. Each candidate is an action its component
-        takes, so the critic has seen its like; the selector's favourite alone can be a component whose mode is
-        worse than another frequently chosen component's.
+        The action of ``predict(deterministic=True)``: among the point actions (``MixtureActor.component_point_actions``)
+        of the components whose selector probability is at least ``deterministic_selector_threshold`` (the selector's
+        favourite always among them), the one the critic rates highest. Each candidate is the centre of what its
+        component does, so the critic has seen its like; the selector's favourite alone can be a component whose point
+        action is worse than another frequently chosen component's.
 
-        :return: Actions [B, D] in [-1, 1], and the index of the component whose mode each is [B].
+        :return: Actions [B, D] in [-1, 1], and the index of the component whose point action each is [B].
         """
         mixture = self.actor(observation)
-        modes = self.actor.component_modes(mixture)  # [M, B, D]
-        n_components, n_states = modes.shape[:2]
-        states = th.arange(n_states, device=modes.device)
+        candidates = self.actor.component_point_actions(mixture)  # [M, B, D]
+        n_components, n_states = candidates.shape[:2]
+        states = th.arange(n_states, device=candidates.device)
         if n_components == 1:
-            return modes[0], th.zeros(n_states, dtype=th.long, device=modes.device)
+            return candidates[0], th.zeros(n_states, dtype=th.long, device=candidates.device)
         selector_probs = mixture.selector_log_probs.exp().T  # [M, B]
         eligible = selector_probs >= self.deterministic_selector_threshold
         eligible[selector_probs.argmax(0), states] = True
 
-        q_values = self.critic.q_values_at_actions(observation, modes)  # [M, B]
+        q_values = self.critic.q_values_at_actions(observation, candidates)  # [M, B]
         best = q_values.masked_fill(~eligible, -th.inf).argmax(0)
-        return modes[best, states], best
+        return candidates[best, states], best
 
     @staticmethod
     def mean_q(q_values: tuple[th.Tensor, ...]) -> th.Tensor:

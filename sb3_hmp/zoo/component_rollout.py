@@ -17,7 +17,7 @@ class ComponentRollout:
     """
     :param observations: States the policy saw, [T, obs_dim].
     :param actions: Actions sent to the env, [T, action_dim].
-    :param selected: The component whose mode was sent to the env at each step, [T] (index into
+    :param selected: The component whose point action was sent to the env at each step, [T] (index into
         ``component_names``): ``predict(deterministic=True)``'s choice, not always the selector's favourite.
     :param selector_probabilities: pi^H(i|s) at each step, [T, M].
     :param rewards: Rewards, [T].
@@ -41,7 +41,7 @@ def roll_out_components(
     vecnormalize_path: Path | None = None,
 ) -> ComponentRollout:
     """
-    Run the deterministic policy (``HMPPolicy.deterministic_action``: the critic's best-rated mode among the components
+    Run the deterministic policy (``HMPPolicy.deterministic_action``: the critic's best-rated point action among the components
     the selector picks often enough) for one episode.
 
     :param model_path: A saved HMP model.
@@ -77,9 +77,9 @@ def roll_out_components(
             observation_tensor, _ = model.policy.obs_to_tensor(observation)
             probabilities = model.actor(observation_tensor).selector_log_probs.exp()[0].cpu().numpy()
             # predict(deterministic=True)'s own rule and mapping onto the env's bounds, called once for the action
-            # and the index of the component whose mode it is.
-            modes, acting_components = model.policy.deterministic_action(observation_tensor)
-        action = model.policy.unscale_action(modes.cpu().numpy())
+            # and the index of the component whose point action it is.
+            point_actions, acting_components = model.policy.deterministic_action(observation_tensor)
+        action = model.policy.unscale_action(point_actions.cpu().numpy())
         acting_component = int(acting_components[0])
         records["observations"].append(np.asarray(observation[0], dtype=float))
         records["probabilities"].append(probabilities)

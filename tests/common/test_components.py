@@ -10,7 +10,7 @@ from scipy import integrate
 
 from sb3_hmp.common.components import CategoricalFamily, DiscreteGaussianFamily, GaussianFamily, KumaraswamyFamily
 from sb3_hmp.common.components.discrete import normalize_bin_logits
-from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION, kumaraswamy_density_mode, kumaraswamy_kl_divergence
+from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION, kumaraswamy_kl_divergence
 from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR
 
 DOUBLE = th.float64
@@ -246,15 +246,6 @@ def test_kumaraswamy_log_prob_scores_each_dimension_of_a_batch_on_its_own():
     th.testing.assert_close(batched, alone, rtol=1e-5, atol=1e-4)
 
 
-@pytest.mark.parametrize("a, b", [(2.0, 3.0), (5.0, 2.0), (1.5, 4.0), (1.2, 1.3)])
-def test_kumaraswamy_density_mode_is_the_density_argmax(a, b):
-    grid = np.linspace(1e-5, 1 - 1e-5, 200_001)
-    brute_force = grid[((a - 1) * np.log(grid) + (b - 1) * np.log1p(-(grid**a))).argmax()]
-    assert kumaraswamy_density_mode(th.tensor(a, dtype=DOUBLE), th.tensor(b, dtype=DOUBLE)).item() == pytest.approx(
-        brute_force, abs=1e-3
-    )
-
-
 def test_kumaraswamy_samples_match_the_analytic_mean():
     family = KumaraswamyFamily(1)
     a, b = 2.0, 3.0
@@ -352,7 +343,7 @@ def test_discrete_gaussian_bins_follow_the_gaussian_at_the_centres():
 
 
 @pytest.mark.parametrize("family", _discrete_families())
-def test_discrete_sampling_frequencies_and_mode(family):
+def test_discrete_sampling_frequencies_and_point_action(family):
     params = _params(family, 2 * th.randn(1, 1, family.raw_output_dim))
     samples = family.sample(params, 40_000)  # [1, N, 1, 2]
     centres = np.linspace(-1, 1, family.n_bins)
@@ -361,7 +352,7 @@ def test_discrete_sampling_frequencies_and_mode(family):
         values = samples[0, :, 0, dim].numpy()
         counts = np.array([(np.abs(values - c) <= family.ball_radius).mean() for c in centres])
         np.testing.assert_allclose(counts, probabilities[dim], atol=0.015)
-        assert family.mode(params, 0.1)[0, 0, dim].item() == pytest.approx(centres[probabilities[dim].argmax()])
+        assert family.point_action(params)[0, 0, dim].item() == pytest.approx(centres[probabilities[dim].argmax()])
 
 
 def test_bin_logits_are_normalized_as_log_softmax_does_in_value_and_gradient():
@@ -426,38 +417,6 @@ def test_every_kl_is_zero_at_identical_parameters_and_positive_otherwise(family)
         decoupled = dict(p)
         decoupled[name] = q[name]
         assert (family.kl_divergence(p, decoupled) >= -1e-9).all()
-
-
-@pytest.mark.parametrize(
-    "a, b, expected",
-    [
-        (0.3, 0.8, -1.0),  # U-shaped, heavier at the lower edge
-        (0.8, 0.3, 1.0),  # U-shaped, heavier at the upper edge
-        (0.5, 0.5, None),  # symmetric U: the edges tie, either is an action it takes
-        (1.0, 1.0, 0.0),  # uniform: its median
-        (2.0, 3.0, None),  # unimodal: the interior mode
-        (0.9, 4.0, -1.0),  # J-shaped: the density is largest at the lower edge
-        (3.0, 1.0, 1.0),
-    ],
-)
-def test_kumaraswamy_mode_is_an_action_it_takes(a, b, expected):
-    family = KumaraswamyFamily(1)
-    params = {"a": th.tensor([[[a]]], dtype=DOUBLE), "b": th.tensor([[[b]]], dtype=DOUBLE)}
-    mode = family.mode(params, 0.1).item()
-    u = np.random.default_rng(0).uniform(size=400_000)
-    samples = 2 * (1 - (1 - u) ** (1 / b)) ** (1 / a) - 1
-    if a == b and a < 1:
-        assert abs(mode) == 1.0
-        return
-    if expected is not None:
-        assert mode == pytest.approx(expected, abs=1e-9)
-    if a < 1 and b < 1:
-        # Brute force: the edge whose ball holds more of the samples.
-        assert mode == (1.0 if (samples >= 0.9).mean() > (samples <= -0.9).mean() else -1.0)
-    elif not (a == 1 and b == 1):
-        grid = th.linspace(-1, 1, 200_001, dtype=DOUBLE)[1:-1].view(1, -1, 1)
-        densities = family.log_prob(params, grid)[0]
-        assert mode == pytest.approx(grid.flatten()[densities.argmax()].item(), abs=2e-3)
 
 
 DECOUPLED_KUMARASWAMY_CASES = [

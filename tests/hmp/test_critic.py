@@ -100,19 +100,20 @@ def test_target_evaluations_equal_the_plain_repeated_state_computation():
     assert sampled_q.shape == (model.n_action_samples, 16) and target_log_probs.shape == (16,)
 
 
-def test_the_deterministic_action_is_the_best_rated_eligible_mode_by_the_plain_critic():
+def test_the_deterministic_action_is_the_best_rated_eligible_point_action_by_the_plain_critic():
     model = model_for("box", 2).learn(80)
     observations = th.as_tensor(np.random.default_rng(2).uniform(-1, 1, (9, 3)), dtype=th.float32)
     with th.no_grad():
         actions, chosen = model.policy.deterministic_action(observations)
         mixture = model.actor(observations)
-        modes = model.actor.component_modes(mixture)
-        q_values = repeated_state_q_values(model.critic, observations, modes)
+        candidates = model.actor.component_point_actions(mixture)
+        q_values = repeated_state_q_values(model.critic, observations, candidates)
         selector = mixture.selector_log_probs.exp().T
     eligible = (selector >= model.policy.deterministic_selector_threshold) | (selector == selector.max(0).values)
-    best = q_values.masked_fill(~eligible, -th.inf).argmax(0)
-    # Ties of Q within float32 rounding could pick either mode; none is close here (checked by the margin).
-    runner_up = q_values.masked_fill(~eligible, -th.inf).topk(2, dim=0).values
-    assert th.all((runner_up[0] - runner_up[1] > 1e-4) | th.isinf(runner_up[1]))
-    th.testing.assert_close(chosen, best)
-    th.testing.assert_close(actions, modes[best, th.arange(9)])
+    states = th.arange(9)
+    # Two components can offer the same point action (a centred Kumaraswamy's median and a discrete head's middle bin),
+    # so the chosen index may be either of a tie: check that it is eligible and rated highest within float32 rounding.
+    assert eligible[chosen, states].all()
+    best_q = q_values.masked_fill(~eligible, -th.inf).max(0).values
+    th.testing.assert_close(q_values[chosen, states], best_q, rtol=1e-5, atol=1e-5)
+    th.testing.assert_close(actions, candidates[chosen, states])

@@ -39,8 +39,9 @@ def test_training_on_cuda_updates_every_network_and_matches_the_cpu_policy_after
     model.save(tmp_path / "model")
     on_cpu = HMP.load(tmp_path / "model", device="cpu")
     observations = np.random.default_rng(0).uniform(-1, 1, (5, 3)).astype(np.float32)
-    # Deterministic actions agree across devices except where a mode choice is a near-tie of Q: compare the modes.
+    # Deterministic actions agree across devices except where the choice is a near-tie of Q: compare the candidates.
     with th.no_grad():
-        cuda_modes = model.actor.component_modes(model.actor(th.as_tensor(observations, device="cuda"))).cpu().numpy()
-        cpu_modes = on_cpu.actor.component_modes(on_cpu.actor(th.as_tensor(observations))).numpy()
-    assert_float32_close(cuda_modes, cpu_modes)
+        on_cuda = model.actor(th.as_tensor(observations, device="cuda"))
+        cuda_candidates = model.actor.component_point_actions(on_cuda).cpu().numpy()
+        cpu_candidates = on_cpu.actor.component_point_actions(on_cpu.actor(th.as_tensor(observations))).numpy()
+    assert_float32_close(cuda_candidates, cpu_candidates)

@@ -7,11 +7,13 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_hmp import HMP
+from tests.hmp.toy_envs import MatrixObservationEnv
 
 # One gradient step per env step (the class default takes two): these tests check behaviour, not learning.
 TINY = dict(learning_starts=50, batch_size=4, sequence_length=4, n_action_samples=4, buffer_size=2000, gradient_steps=1)
@@ -194,6 +196,46 @@ def test_predict_shapes_and_bounds():
         assert np.all(np.abs(actions) <= 2.0)
     single, _ = model.predict(obs[0], deterministic=True)
     assert single.shape == (1,)
+
+
+def test_a_fresh_default_policy_acts_inside_the_box_in_most_states():
+    # Pendulum's torque bound is 2. The former rule (a clipped Gaussian's heavier atom, a Kumaraswamy's density argmax)
+    # acted at exactly +-2 in 45-85% of these states; the point actions (clipped mean, median, most likely bin) act
+    # there only where the critic picks a head whose most likely bin is an edge.
+    inside = []
+    for seed in range(5):
+        model = HMP("MlpPolicy", "Pendulum-v1", seed=seed)
+        low, high = model.observation_space.low, model.observation_space.high
+        observations = np.random.default_rng(seed).uniform(low, high, (2000, 3)).astype(np.float32)
+        actions, _ = model.predict(observations, deterministic=True)
+        inside.append(float(np.mean(np.abs(actions) < 2.0)))
+    assert np.mean(inside) >= 0.7 and min(inside) > 0.5, inside
+
+
+def test_the_deterministic_return_of_a_wide_gaussian_is_at_least_its_stochastic_return():
+    # Reward -|a - target|: concave in the action, so acting at a well-placed mean beats sampling around it; a
+    # wide Gaussian (the std moves by at most its KL bound) clips most samples to +-1, and so did the former rule.
+    env = MatrixObservationEnv()
+    model = HMP(
+        "MlpPolicy",
+        env,
+        seed=0,
+        learning_starts=100,
+        batch_size=16,
+        sequence_length=5,
+        n_action_samples=10,
+        policy_kwargs=dict(components="MPO", net_arch=[64]),
+    )
+    model.learn(600)
+    with th.no_grad():
+        mixture = model.actor(th.as_tensor(np.random.default_rng(1).uniform(-1, 1, (64, 2, 3)), dtype=th.float32))
+        stds = mixture.group_params[0]["std"]
+    assert th.all(stds > 0.79), "the test needs a Gaussian whose clipped atoms outweigh any interior ball"
+    deterministic, _ = evaluate_policy(model, env, n_eval_episodes=20, deterministic=True, warn=False)
+    stochastic, _ = evaluate_policy(model, env, n_eval_episodes=20, deterministic=False, warn=False)
+    # Returns of 20-step episodes, measured for seeds 0-2: -4.4, -4.0, -4.7 deterministic against -13.1, -13.7,
+    # -12.5 stochastic (-21.1 deterministic under the former rule, seed 0).
+    assert deterministic >= stochastic + 4.0, (deterministic, stochastic)
 
 
 def _flat_parameters(network: th.nn.Module) -> th.Tensor:

@@ -112,7 +112,7 @@ def test_sampling_picks_components_by_the_selector_and_each_samples_its_own_dens
         (0.2, 0.95, 0.9, 0.1, 0.2),  # the bang-bang head (0.05) is below the threshold
     ],
 )
-def test_deterministic_action_is_the_best_rated_mode_of_the_likely_components(
+def test_deterministic_action_is_the_best_rated_point_action_of_the_likely_components(
     gaussian_mean, gaussian_probability, peak, threshold, expected
 ):
     policy = _nc2_policy(gaussian_mean, gaussian_probability, peak, threshold)

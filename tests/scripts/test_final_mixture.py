@@ -111,8 +111,8 @@ def _rows(table: str) -> dict[str, list[str]]:
 
 
 def test_info_means_and_the_steps_before_a_termination_belong_to_the_component_that_acted():
-    # Pendulum's torque bound is 2: the bang-bang head's modes are its two bins, -2 and 2, so every step it acts
-    # applies |torque| 2 exactly; the untrained Gaussian's mode (its mean, near 0) stays inside the bound.
+    # Pendulum's torque bound is 2: the bang-bang head's point actions are its two bins, -2 and 2, so every step it acts
+    # applies |torque| 2 exactly; the untrained Gaussian's point action (its mean, near 0) stays inside the bound.
     env = _ActionInfo(episode_steps=10)
     table, outcomes = final_mixture.final_mixture(_nc2_favouring(1), env, 50, seed=3, info_keys=["abs_torque"], n_episodes=2)
     rows = _rows(table)
@@ -190,8 +190,8 @@ def test_the_steps_before_a_termination_are_the_last_ones_of_terminated_episodes
     assert "before a termination" not in table.splitlines()[0]
 
 
-def test_only_acts_with_the_named_components_mode_whatever_the_selector_prefers(tmp_path, capsys):
-    # The selector puts all its weight on the Gaussian, but the bang-bang head acts: its modes are Pendulum's torque
+def test_only_acts_with_the_named_components_point_action_whatever_the_selector_prefers(tmp_path, capsys):
+    # The selector puts all its weight on the Gaussian, but the bang-bang head acts: its point actions are Pendulum's torque
     # bounds, so every step applies |torque| 2 exactly, and the selector column still reports the Gaussian's weight.
     model = _nc2_favouring(0)
     table, _ = final_mixture.final_mixture(
@@ -211,6 +211,6 @@ def test_only_acts_with_the_named_components_mode_whatever_the_selector_prefers(
         final_mixture.main([str(tmp_path / "model.zip"), "--env", "Pendulum-v1", "--steps", "3", "--only", "1_categorical"])
         == 0
     )
-    assert "every action 1_categorical's mode" in capsys.readouterr().out
+    assert "every action 1_categorical's point action" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         final_mixture.main([str(tmp_path / "model.zip"), "--env", "Pendulum-v1", "--only", "gaussian"])

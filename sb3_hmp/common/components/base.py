@@ -57,17 +57,14 @@ class ComponentFamily(ABC):
         """
 
     @abstractmethod
-    def mode(self, params: DistributionParams, edge_width: float) -> th.Tensor:
+    def point_action(self, params: DistributionParams) -> th.Tensor:
         """
-        The most likely action of each component, per dimension, as the environment receives it (clipped to the box),
-        so that it is an action the component takes. Each family states its rule: a Gaussian's mean unless the atom
-        that clipping puts on an edge holds more probability than the heaviest ball of radius ``edge_width`` inside
-        the box (``edge_or_interior_mode``), a Kumaraswamy's density argmax (for a U shape, the edge whose ball of
-        width ``edge_width`` holds more mass), a discrete head's most likely bin.
+        The one action of each component that ``predict(deterministic=True)`` may take, as the environment receives it
+        (inside the box): a Gaussian's clipped mean, a Kumaraswamy's median, a discrete head's most likely bin. Each is
+        continuous in the parameters wherever the family allows (a bin choice jumps where two bins tie), so that a
+        wide component acts at its centre, as SB3's SAC and Acme's MPO do, and not at an edge.
 
         :param params: Parameters of G components for B states.
-        :param edge_width: The resolution at which continuous mass is weighed against atoms, in action units (the
-            pseudo-densities' ball radius).
         :return: Shape [G, B, D], inside [-1, 1].
         """
 
@@ -101,26 +98,6 @@ class ComponentFamily(ABC):
         :return: Shape [raw_output_dim].
         """
         return th.zeros(self.raw_output_dim)
-
-
-def edge_or_interior_mode(
-    lower_atom: th.Tensor, upper_atom: th.Tensor, interior_ball_mass: th.Tensor, interior_mode: th.Tensor
-) -> th.Tensor:
-    """
-    Per dimension, the most likely of three outcomes of an action clipped to [-1, 1]: the atom at -1, the atom at
-    +1, or the heaviest ball of the pseudo-densities' radius inside the box, where the density's own mode stands for
-    it (see ``GaussianFamily.mode``). Ties go to the interior, then to the upper edge.
-
-    :param lower_atom: P(a <= -1), the mass that clipping puts on -1, any shape.
-    :param upper_atom: P(a >= 1), same shape.
-    :param interior_ball_mass: Mass of the heaviest ball (c - radius, c + radius) inside the box, atoms excluded,
-        same shape.
-    :param interior_mode: The density's mode, same shape (clamped into the box).
-    :return: -1, +1 or the interior mode, element-wise.
-    """
-    edge = th.where(upper_atom >= lower_atom, th.ones_like(interior_mode), -th.ones_like(interior_mode))
-    edge_mass = th.maximum(lower_atom, upper_atom)
-    return th.where(interior_ball_mass >= edge_mass, interior_mode.clamp(-1.0, 1.0), edge)
 
 
 def with_online_parameter(target: DistributionParams, online: DistributionParams, name: str) -> DistributionParams:

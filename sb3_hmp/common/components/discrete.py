@@ -62,8 +62,7 @@ class DiscreteFamily(ComponentFamily):
             indices = (uniforms > cumulative).sum(-1)  # [N, G, B, D]
             return sample_in_balls(lookup(self.centres(bin_log_probs), indices), self.ball_radius).transpose(0, 1)
 
-    def mode(self, params: DistributionParams, edge_width: float = 0.0) -> th.Tensor:
-        # Bins are atoms of probability already: the most likely one is the mode, whatever the edge width.
+    def point_action(self, params: DistributionParams) -> th.Tensor:
         bin_log_probs = self.bin_log_probs(params)
         return lookup(self.centres(bin_log_probs), bin_log_probs.argmax(-1))
 

@@ -9,11 +9,9 @@ from torch.distributions import Normal, kl_divergence
 from sb3_hmp.common.components.base import (
     ComponentFamily,
     DistributionParams,
-    edge_or_interior_mode,
     mean_and_std,
     mean_and_std_initial_bias,
 )
-from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS
 
 MIN_STD = 1e-4
 _HALF_LOG_TWO_PI = 0.5 * math.log(2.0 * math.pi)
@@ -55,24 +53,10 @@ class GaussianFamily(ComponentFamily):
         with th.no_grad():
             return self._normal(params).sample((n_samples,)).transpose(0, 1)
 
-    def mode(self, params: DistributionParams, edge_width: float = DEFAULT_BALL_RADIUS) -> th.Tensor:
-        """
-        Clipping turns a Gaussian into two atoms, P(a <= -1) at -1 and P(a >= 1) at +1, plus a continuous part on
-        (-1, 1). An atom is one action; the continuous part is weighed at the pseudo-densities' resolution, by its
-        heaviest ball of radius ``edge_width`` inside the box. The mass of a ball of fixed width is unimodal in its
-        centre and peaks at the mean (the Gaussian is log-concave and symmetric), so the heaviest one inside the box
-        is centred at clamp(mean, -1 + edge_width, 1 - edge_width); it contains the clamped mean, which is the mode
-        when it outweighs both atoms.
-        """
-        mean, std = params["mean"], params["std"]
-        radius = min(edge_width, 1.0)
-        centre = mean.clamp(-1.0 + radius, 1.0 - radius)
-        # Each tail from its own side of ndtr, so that a small atom keeps its precision.
-        lower_atom = th.special.ndtr((-1.0 - mean) / std)
-        upper_atom = th.special.ndtr((mean - 1.0) / std)
-        # The mean lies inside the ball whenever it lies inside the box, so the difference does not cancel there.
-        ball_mass = th.special.ndtr((centre + radius - mean) / std) - th.special.ndtr((centre - radius - mean) / std)
-        return edge_or_interior_mode(lower_atom, upper_atom, ball_mass, mean)
+    def point_action(self, params: DistributionParams) -> th.Tensor:
+        # The clipped mean, also for a wide Gaussian whose clipping atoms outweigh any interior ball: those atoms are
+        # exploration, not the controller the mean encodes.
+        return params["mean"].clamp(-1.0, 1.0)
 
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
         return kl_divergence(self._normal(params_p), self._normal(params_q))

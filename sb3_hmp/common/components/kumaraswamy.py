@@ -14,12 +14,10 @@ import torch as th
 from torch.nn import functional as F
 
 from sb3_hmp.common.components.base import ComponentFamily, DistributionParams
-from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS, LOG_DENSITY_FLOOR
+from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR
 from sb3_hmp.common.utils import inverse_softplus
 
 MIN_CONCENTRATION = 0.2
-# Keeps the interior-mode formula finite where th.where discards it (a * b <= 1).
-EDGE_EPSILON = 1e-6
 # Below this log x^a, log(1 - (1 - x^a)^b) is log b + log x^a to float precision (the next terms are of relative order
 # x^a and b x^a), while the exact formula fails once x^a underflows.
 _LOG_POWER_ASYMPTOTIC = -30.0
@@ -55,11 +53,6 @@ def kumaraswamy_log_prob_from_logs(log_x: th.Tensor, a: th.Tensor, b: th.Tensor)
     return a.log() + b.log() + (a - 1.0) * log_x + (b - 1.0) * log1mexp(a * log_x)
 
 
-def kumaraswamy_cdf(x: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
-    """:return: F(x) = 1 - (1 - x^a)^b for x in [0, 1]."""
-    return 1.0 - (1.0 - x.clamp(0.0, 1.0).pow(a)).pow(b)
-
-
 def kumaraswamy_log_quantile(u: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
     """
     log F^-1(u) = log(1 - (1 - u)^(1/b)) / a, through log(1 - x^a) = log(1 - u) / b, so that x keeps its relative
@@ -71,6 +64,15 @@ def kumaraswamy_log_quantile(u: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Ten
     :return: log x, in [-inf, 0].
     """
     return log1mexp(th.log1p(-u) / b) / a
+
+
+def action_from_log_x(log_x: th.Tensor) -> th.Tensor:
+    """
+    :param log_x: log x for points x in [0, 1].
+    :return: y = 2x - 1 in [-1, 1], with one rounding from the side that holds the precision (2x - 1 below 1/2,
+        1 - 2(1 - x) above), so that the edge cells are those ``log_prob`` scores.
+    """
+    return th.where(log_x < _LOG_HALF, 2.0 * log_x.exp() - 1.0, 1.0 + 2.0 * th.expm1(log_x))
 
 
 def _log_lower_tail(log_x: float, a: th.Tensor, b: th.Tensor) -> th.Tensor:
@@ -85,19 +87,6 @@ def _log_lower_tail(log_x: float, a: th.Tensor, b: th.Tensor) -> th.Tensor:
 def _log_upper_tail(log1p_minus_x: float, a: th.Tensor, b: th.Tensor) -> th.Tensor:
     """:return: log(1 - F(1 - x)) = b log(1 - (1 - x)^a) for a fixed x, from log(1 - x)."""
     return b * log1mexp(a * log1p_minus_x)
-
-
-def kumaraswamy_density_mode(a: th.Tensor, b: th.Tensor) -> th.Tensor:
-    """
-    The argmax of the density: ((a - 1) / (ab - 1))^(1/a) when a, b > 1, the edge 0 when a <= 1 < b and 1 when
-    b <= 1 < a. A uniform density (a = b = 1) gives its median, 1/2. U-shaped densities (a, b <= 1, not both 1) are
-    unbounded at both edges: they give NaN here, and ``KumaraswamyFamily.mode`` picks the heavier edge.
-    """
-    interior = ((a - 1.0).clamp(min=0.0) / (a * b - 1.0).clamp(min=EDGE_EPSILON)).pow(1.0 / a)
-    mode = th.where((a > 1.0) & (b > 1.0), interior, th.full_like(interior, th.nan))
-    mode = th.where((a <= 1.0) & (b > 1.0), th.zeros_like(mode), mode)
-    mode = th.where((a > 1.0) & (b <= 1.0), th.ones_like(mode), mode)
-    return th.where((a == 1.0) & (b == 1.0), th.full_like(mode, 0.5), mode)
 
 
 @lru_cache(maxsize=8)
@@ -236,21 +225,12 @@ class KumaraswamyFamily(ComponentFamily):
         with th.no_grad():
             a, b = params["a"].unsqueeze(1), params["b"].unsqueeze(1)
             u = th.rand((a.shape[0], n_samples, *a.shape[2:]), dtype=a.dtype, device=a.device)
-            log_x = kumaraswamy_log_quantile(u, a, b)
-            # One rounding, from the side that holds the precision: 2x - 1 below 1/2, 1 - 2(1 - x) above, so that the
-            # edge cells are those ``log_prob`` scores.
-            return th.where(log_x < _LOG_HALF, 2.0 * log_x.exp() - 1.0, 1.0 + 2.0 * th.expm1(log_x))
+            return action_from_log_x(kumaraswamy_log_quantile(u, a, b))
 
-    def mode(self, params: DistributionParams, edge_width: float = DEFAULT_BALL_RADIUS) -> th.Tensor:
-        # The density's argmax; a U-shaped density has one at each edge, and the edge ball holding more mass wins
-        # (its median, in the low-density middle, is an action the policy rarely takes).
-        a, b = params["a"], params["b"]
-        edge_width_x = edge_width / 2.0  # the width of an edge ball in x = (y + 1) / 2
-        lower_mass = kumaraswamy_cdf(th.full_like(a, edge_width_x), a, b)
-        upper_mass = 1.0 - kumaraswamy_cdf(th.full_like(a, 1.0 - edge_width_x), a, b)
-        heavier_edge = th.where(upper_mass > lower_mass, th.ones_like(a), th.zeros_like(a))
-        density_mode = kumaraswamy_density_mode(a, b)
-        return 2.0 * th.where(th.isnan(density_mode), heavier_edge, density_mode) - 1.0
+    def point_action(self, params: DistributionParams) -> th.Tensor:
+        # The median, continuous in (a, b): the density's argmax jumps from one edge to the other across a = b = 1,
+        # which is where a fresh head starts.
+        return action_from_log_x(kumaraswamy_log_quantile(th.full_like(params["a"], 0.5), params["a"], params["b"]))
 
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
         # KL is invariant under the affine map to [-1, 1].
