@@ -97,9 +97,11 @@ clean:
 DMC_TASKS = sb3_hmp/dmc-cartpole-swingup-v0 sb3_hmp/dmc-cheetah-run-v0 sb3_hmp/dmc-finger-spin-v0 \
 	sb3_hmp/dmc-quadruped-run-v0 sb3_hmp/dmc-humanoid-run-v0 sb3_hmp/dmc-reacher-hard-v0 sb3_hmp/dmc-walker-walk-v0
 ANYMAL_TASKS = sb3_hmp/anymal-walk-v0 sb3_hmp/anymal-run-v0
-METAWORLD_TASKS = sb3_hmp/metaworld-reach-v3 sb3_hmp/metaworld-push-v3 sb3_hmp/metaworld-pick-place-v3 \
-	sb3_hmp/metaworld-door-open-v3 sb3_hmp/metaworld-drawer-open-v3 sb3_hmp/metaworld-button-press-topdown-v3 \
-	sb3_hmp/metaworld-window-open-v3
+# The manipulation study (docs/results.md, "Manipulation"): HMP at its zoo entry beside SB3's SAC, 100k env steps.
+# Seed 0 first, then 1: `make benchmark-metaworld SEEDS=0`, then SEEDS=1; the hard case, door-open, at seed 0:
+# `make benchmark-metaworld TASKS=sb3_hmp/metaworld-door-open-v3 SEEDS=0`. Success: info["success"] at any step.
+METAWORLD_TASKS = sb3_hmp/metaworld-drawer-close-v3 sb3_hmp/metaworld-window-open-v3 sb3_hmp/metaworld-faucet-open-v3 \
+	sb3_hmp/metaworld-button-press-topdown-v3
 # The figure targets default to one quick task; the paper's panels: TASKS="$(DMC_TASKS) $(ANYMAL_TASKS)".
 FIGURE_TASKS = sb3_hmp/dmc-cartpole-swingup-v0
 EVAL_FREQ ?= 10000
@@ -115,7 +117,8 @@ benchmark-anymal:
 	$(BENCHMARK) --algos $(BASELINE_ALGOS) --tasks $(or $(TASKS),$(ANYMAL_TASKS)) -f logs/benchmark-anymal
 
 benchmark-metaworld:
-	$(BENCHMARK) --algos $(BASELINE_ALGOS) --tasks $(or $(TASKS),$(METAWORLD_TASKS)) -f logs/benchmark-metaworld
+	$(BENCHMARK) --steps $(or $(STEPS),100000) --algos hmp sac --tasks $(or $(TASKS),$(METAWORLD_TASKS)) \
+		-f logs/benchmark-metaworld
 
 # docs/results.md: SB3 SAC (zoo_configs/sac.yml) beside HMP's MPO, NC2 and NKCD presets at 100k env steps (STEPS), an
 # evaluation every 10k; then `make results-table` copies the runs' small files to docs/results/ and redraws the table.

@@ -14,6 +14,7 @@ import sys
 import rl_zoo3.train
 
 from sb3_hmp.zoo.command_line import prepare_train_arguments
+from sb3_hmp.zoo.experiment_manager import FixedEvaluationExperimentManager
 from sb3_hmp.zoo.registration import register_zoo_algorithms
 from sb3_hmp.zoo.variants import load_variants
 
@@ -33,6 +34,8 @@ def main(argv: list[str] | None = None) -> None:
         # A one-line message: the problem is in the user's command or config, not in the code.
         sys.exit(f"sb3_hmp.train: error: {error}")
     sys.argv = [sys.argv[0], *arguments]
+    # rl_zoo3.train builds its manager by this module-level name and has no other hook for the eval env.
+    rl_zoo3.train.ExperimentManager = FixedEvaluationExperimentManager  # type: ignore[misc]
     rl_zoo3.train.train()
 
 

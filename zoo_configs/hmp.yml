@@ -58,6 +58,8 @@ sb3_hmp/metaworld-door-open-v3: *metaworld
 sb3_hmp/metaworld-drawer-open-v3: *metaworld
 sb3_hmp/metaworld-button-press-topdown-v3: *metaworld
 sb3_hmp/metaworld-window-open-v3: *metaworld
+sb3_hmp/metaworld-drawer-close-v3: *metaworld
+sb3_hmp/metaworld-faucet-open-v3: *metaworld
 
 # Gymnasium MuJoCo v5 (Figure 6's HOOF comparison tasks).
 HalfCheetah-v5: &mujoco

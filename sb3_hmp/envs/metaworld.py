@@ -88,7 +88,9 @@ class MetaworldGoalSampling(gym.Wrapper):
 
     Metaworld's own ``reset`` ignores ``seed`` and its benchmark classes draw goals from numpy's global RNG; here
     ``reset(seed=...)`` seeds the environment's ``np_random`` (via its ``seed`` method) and the goal is drawn from it,
-    so that seeds control the goals. ``info`` gains ``is_success`` (SB3's name, used by its evaluation callbacks).
+    so that seeds control the goals. ``info`` gains ``is_success`` (SB3's name, read by its ``EvalCallback`` and the
+    monitor at the episode's last step): whether ``info["success"]`` has been set at any step of the episode so far,
+    Metaworld's definition of a successful episode. ``info["success"]`` stays Metaworld's per-step flag.
 
     Observations are cast to float32, the dtype of the other ``sb3_hmp`` environments: Metaworld computes them in float64,
     which SB3 would otherwise store in replay buffers at twice the size, and cast to float32 anyway before its networks.
@@ -104,6 +106,7 @@ class MetaworldGoalSampling(gym.Wrapper):
         self.observation_space = gym.spaces.Box(space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32)
         self.randomize_goal = randomize_goal
         self._has_goal = False
+        self._succeeded = False
         # A SawyerXYZEnv, whose goal sampling is reachable only through these attributes (Metaworld's own benchmark
         # classes set them too).
         self._sawyer: Any = cast(Any, env.unwrapped)
@@ -124,17 +127,19 @@ class MetaworldGoalSampling(gym.Wrapper):
         observation, info = self.env.reset(options=options)
         self._sawyer._freeze_rand_vec = True
         self._has_goal = True
+        self._succeeded = False
         return observation.astype(np.float32), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """
-        Step Metaworld and add ``is_success`` to ``info``.
+        Step Metaworld and add ``is_success`` (success at any step of the episode so far) to ``info``.
 
         :param action: Action in [-1, 1]^4.
         :return: Observation (float32), reward, terminated, truncated, info.
         """
         observation, reward, terminated, truncated, info = self.env.step(action)
-        info["is_success"] = bool(info["success"])
+        self._succeeded = self._succeeded or bool(info["success"])
+        info["is_success"] = self._succeeded
         return observation.astype(np.float32), reward, terminated, truncated, info
 
 

@@ -632,13 +632,27 @@ class HMP(OffPolicyAlgorithm):
                 mask,
             ),
             "spread": self.actor.spreads(online_next),
+            # Before the clip: how far over max_grad_norm each step would have gone, and how often the clip bound.
+            "critic_grad_norm": critic_grad_norm.detach(),
+            "actor_grad_norm": actor_grad_norm.detach(),
+            "critic_grad_clipped": (critic_grad_norm > self.max_grad_norm).to(critic_grad_norm.dtype),
+            "actor_grad_clipped": (actor_grad_norm > self.max_grad_norm).to(actor_grad_norm.dtype),
         }
 
     def _record_statistics(self, statistics: dict[str, list[th.Tensor]]) -> None:
         if not statistics:
             return
         means = {key: th.stack(values).mean(0).cpu().numpy() for key, values in statistics.items()}
-        for key in ("critic_loss", "policy_loss", "temperature", "q_mean"):
+        for key in (
+            "critic_loss",
+            "policy_loss",
+            "temperature",
+            "q_mean",
+            "critic_grad_norm",
+            "actor_grad_norm",
+            "critic_grad_clipped",
+            "actor_grad_clipped",
+        ):
             self.logger.record(f"train/{key}", float(means[key]))
         self.logger.record("train/q_min", float(th.stack(statistics["q_min"]).min()))
         self.logger.record("train/q_max", float(th.stack(statistics["q_max"]).max()))

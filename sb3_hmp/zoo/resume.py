@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 import rl_zoo3
 import yaml
-from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
@@ -32,6 +31,7 @@ from sb3_hmp.common.checkpoints import (
     latest_checkpoint,
     load_checkpoint,
 )
+from sb3_hmp.zoo.experiment_manager import FixedEvaluationExperimentManager
 from sb3_hmp.zoo.experiments import CHECKPOINT_CALLBACK
 from sb3_hmp.zoo.results import WALL_TIME_FILE, read_zoo_file
 
@@ -64,9 +64,9 @@ def checkpoint_folder_of(hyperparams: dict[str, Any]) -> Path | None:
     return None
 
 
-def _experiment_manager(args: argparse.Namespace, run_folder: Path) -> ExperimentManager:
+def _experiment_manager(args: argparse.Namespace, run_folder: Path) -> FixedEvaluationExperimentManager:
     # The arguments rl_zoo3.train passes, from the run's args.yml, with the run's own folder as the save path.
-    manager = ExperimentManager(
+    manager = FixedEvaluationExperimentManager(
         args,
         args.algo,
         args.env,

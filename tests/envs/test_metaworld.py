@@ -61,7 +61,7 @@ def test_spaces_and_step_api_that_sb3_check_env_would_have_checked():
         assert env.observation_space.contains(observation), "the goal must lie inside the declared bounds"
         assert isinstance(reward, float) and 0.0 <= reward <= 10.0
         assert terminated is False and truncated is False
-        assert info["success"] in (0.0, 1.0) and info["is_success"] == bool(info["success"])
+        assert info["success"] in (0.0, 1.0) and info["is_success"] is False
     np.testing.assert_array_equal(goal_of(observation), env.unwrapped._target_pos.astype(np.float32))
 
 
@@ -84,6 +84,26 @@ def test_scripted_policy_succeeds_and_success_can_terminate():
         observation, _, terminated, truncated, info = env.step(policy.get_action(observation).astype(np.float32))
         steps += 1
     assert terminated and info["success"] == 1.0 and info["is_success"] and steps < 200
+
+
+@pytest.mark.filterwarnings("ignore:Constant.*too high")
+def test_is_success_means_success_at_any_step_of_the_episode():
+    # Metaworld's definition: the scripted policy reaches the goal, then the hand is driven away from it; the per-step
+    # flag falls back to 0 while the episode stays a success, until the next reset.
+    env = gym.make("sb3_hmp/metaworld-reach-v3")
+    policy = policies.SawyerReachV3Policy()
+    observation, _ = env.reset(seed=3)
+    info = {"success": 0.0}
+    while not info["success"]:
+        observation, _, _, _, info = env.step(policy.get_action(observation).astype(np.float32))
+    assert info["is_success"] is True
+    for _ in range(40):
+        away = observation[:3] - goal_of(observation)
+        observation, _, _, _, info = env.step(np.append(away / np.linalg.norm(away), 0.0).astype(np.float32))
+    assert info["success"] == 0.0 and info["is_success"] is True
+    env.reset(seed=4)
+    _, _, _, _, info = env.step(np.zeros(4, dtype=np.float32))
+    assert info["success"] == 0.0 and info["is_success"] is False
 
 
 def test_random_goal_changes_every_episode_and_seeds_control_the_sequence():

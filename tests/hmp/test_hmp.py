@@ -172,6 +172,19 @@ def test_callbacks_progress_bar_and_logged_keys(tmp_path):
     assert len(shares) == 4 and abs(sum(shares) - 1.0) < 1e-4  # each state's shares sum to 1, so their batch means do
 
 
+@pytest.mark.parametrize("max_grad_norm, clipped", [(1e-9, 1.0), (1e9, 0.0)])
+def test_the_log_says_how_often_the_gradient_clip_binds(tmp_path, max_grad_norm, clipped):
+    model = tiny_hmp(max_grad_norm=max_grad_norm)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(200, log_interval=1)
+    lines = (tmp_path / "progress.csv").read_text().splitlines()
+    row = dict(zip(lines[0].split(","), lines[-1].split(","), strict=True))
+    assert float(row["train/critic_grad_clipped"]) == clipped and float(row["train/actor_grad_clipped"]) == clipped
+    # The norms are those before the clip: positive, and below the bound where it never binds.
+    for key in ("train/critic_grad_norm", "train/actor_grad_norm"):
+        assert 0.0 < float(row[key]) and (clipped or float(row[key]) < max_grad_norm)
+
+
 @pytest.mark.parametrize("components", ["NKCD", "random:12"])
 def test_stdout_table_prints_every_per_component_key_in_full(capsys, components):
     # SB3's stdout table cuts keys at 36 characters and refuses two that agree once cut (.../3_discrete_gaussian/mean
