@@ -37,7 +37,7 @@ import torch as th
 from sb3_hmp import HMP
 from sb3_hmp.common.components import GaussianFamily
 from sb3_hmp.common.mpo_losses import component_weight_shares, posterior_responsibilities
-from sb3_hmp.hmp.policies import HMPPolicy
+from sb3_hmp.hmp.critic import mean_over_critics
 
 N_ACTION_SAMPLES = 1000
 
@@ -56,7 +56,8 @@ def em_target_moments(
         mixture = model.actor(observation)
         actions, _ = model.actor.sample(mixture, n_samples)  # [N, 1, D]
         repeated = observation.expand(n_samples, *observation.shape[1:])
-        q_values = HMPPolicy.mean_q(model.critic(repeated, actions[:, 0].clamp(-1.0, 1.0))).view(n_samples, 1)
+        every_q = th.cat(model.critic(repeated, actions[:, 0].clamp(-1.0, 1.0)), dim=-1).T
+        q_values = mean_over_critics(every_q).view(n_samples, 1)
         weights, _ = model.e_step(q_values, actions, mask=th.ones(1))
         component_log_probs = model.actor.component_log_probs(mixture, actions)  # [M, N, 1]
         responsibilities = posterior_responsibilities(mixture.selector_log_probs, component_log_probs)

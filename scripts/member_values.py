@@ -33,7 +33,7 @@ import torch as th
 from gymnasium.envs.mujoco import MujocoEnv
 
 from sb3_hmp import HMP
-from sb3_hmp.hmp.policies import HMPPolicy
+from sb3_hmp.hmp.critic import mean_over_critics
 
 MIXTURE = None
 """``first`` or ``then`` of a rollout: act with the whole mixture rather than with one member."""
@@ -120,7 +120,7 @@ def rollouts(
     with th.no_grad():
         actions = _actions(model, observations, first).clamp(-1.0, 1.0)
         observation_tensor, _ = model.policy.obs_to_tensor(observations)
-        first_q = HMPPolicy.mean_q(model.critic(observation_tensor, actions)).numpy()
+        first_q = mean_over_critics(th.cat(model.critic(observation_tensor, actions), dim=-1).T).numpy()
         for step in range(horizon):
             if step > 0:
                 actions = _actions(model, observations[active], then).clamp(-1.0, 1.0)

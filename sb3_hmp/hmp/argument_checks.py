@@ -1,6 +1,6 @@
 """
-Checks of the HMP arguments that SB3 itself passes on unchecked (or checks with bare assertions), so a bad value fails
-in the constructor with a message naming the argument and a fix.
+Every check of HMP's constructor arguments: HMP's own, those SB3 passes on unchecked (or checks with bare assertions),
+and the spaces, so that a bad value fails in the constructor with a message naming the argument and a fix.
 """
 
 import inspect
@@ -9,6 +9,9 @@ from typing import Any, NoReturn
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_hmp.common.buffers import RetraceReplayBuffer
@@ -31,6 +34,12 @@ def _fail(name: str, problem: str, fix: str) -> NoReturn:
 
 def _is_integer(value: Any) -> bool:
     return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _check_positive(name: str, value: Any, integer: bool = False) -> None:
+    kind = int if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value) or value <= 0:
+        raise ValueError(f"HMP: {name} must be a positive {'integer' if integer else 'number'}, got {value!r}.")
 
 
 def _check_net_arch(name: str, value: Any) -> None:
@@ -175,3 +184,92 @@ def check_sb3_arguments(
         _fail("device", f"is not a torch device: {device!r} ({error})", "Pass 'auto', 'cpu' or e.g. 'cuda:0'.")
     _check_policy_kwargs(policy_class, policy_kwargs)
     _check_replay_buffer(replay_buffer_class, replay_buffer_kwargs)
+
+
+def check_hmp_arguments(
+    action_noise: Any,
+    tau: Any,
+    batch_size: Any,
+    retrace_lambda: Any,
+    kl_per_action_dim: Any,
+    target_policy_update_interval: Any,
+    **positive: Any,
+) -> None:
+    """
+    The arguments HMP adds to SB3's, and those of SB3's that HMP takes differently (``action_noise``, ``tau``).
+
+    :param positive: Arguments that must be positive: integers for ``sequence_length``, ``n_action_samples``,
+        ``squash_steps`` and ``target_update_interval``, numbers for the others.
+    :raises ValueError: Naming the first bad argument and how to fix it.
+    """
+    if action_noise is not None:
+        raise ValueError(
+            "HMP: action_noise is not supported: the mixture policy explores by sampling, and added noise would make "
+            "the stored behaviour density wrong. Remove action_noise (or use a wider init_std component)."
+        )
+    if tau != 1.0:
+        _fail(
+            "tau",
+            f"must be 1.0, got {tau!r}: HMP's targets are hard copies, not Polyak averages",
+            "Set target_update_interval (critic) and target_policy_update_interval (policy) instead, in gradient steps.",
+        )
+    integers = ("sequence_length", "n_action_samples", "squash_steps", "target_update_interval")
+    for name, value in positive.items():
+        _check_positive(name, value, integer=name in integers)
+    if target_policy_update_interval is not None:
+        _check_positive("target_policy_update_interval", target_policy_update_interval, integer=True)
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise ValueError(f"HMP: batch_size must be a positive integer, got {batch_size!r}.")
+    if not isinstance(kl_per_action_dim, bool):
+        raise ValueError(f"HMP: kl_per_action_dim must be True or False, got {kl_per_action_dim!r}.")
+    if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):
+        raise ValueError(f"HMP: retrace_lambda must be in [0, 1], got {retrace_lambda!r}. Acme uses 0.95.")
+
+
+def check_spaces(
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    policy: str | type[HMPPolicy],
+    policy_aliases: dict[str, type],
+    policy_kwargs: dict[str, Any] | None,
+) -> None:
+    """
+    SB3's own checks of the spaces are assertions; these run first and say how to fix the env or the policy.
+
+    :raises ValueError: Naming the space and the fix.
+    """
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(
+            f"HMP: the action space must be a gymnasium.spaces.Box, got {type(action_space).__name__}. "
+            "HMP acts in a continuous box; wrap discrete-action envs or use DQN/PPO."
+        )
+    if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+        raise ValueError(
+            "HMP: the action space must be bounded (finite low and high), because components act in the normalized "
+            "box [-1, 1]. Rescale the env's actions, e.g. with gymnasium.wrappers.RescaleAction."
+        )
+    policy_class = policy_aliases[policy] if isinstance(policy, str) else policy
+    explicit = (policy_kwargs or {}).get("features_extractor_class")
+    extractor = explicit or inspect.signature(policy_class).parameters["features_extractor_class"].default
+    if isinstance(observation_space, spaces.Dict):
+        if extractor is FlattenExtractor:
+            raise ValueError(
+                "HMP: Dict observations need policy='MultiInputPolicy' (SB3's CombinedExtractor for the actor, the "
+                "selector and the critic), or a features_extractor_class that takes a dict."
+            )
+    elif extractor is CombinedExtractor:
+        raise ValueError(
+            f"HMP: MultiInputPolicy (CombinedExtractor) needs Dict observations, got {type(observation_space).__name__}. "
+            "Use policy='MlpPolicy'."
+        )
+    elif (
+        explicit is None
+        and extractor is FlattenExtractor
+        and is_image_space(observation_space, check_channels=False, normalized_image=False)
+        and len(observation_space.shape or ()) == 3
+    ):
+        raise ValueError(
+            "HMP: image observations need a CNN features extractor: pass policy='CnnPolicy' (SB3's NatureCNN, as for "
+            "SAC), or your own BaseFeaturesExtractor as policy_kwargs=dict(features_extractor_class=...). To feed the "
+            "raw pixels to an MLP, pass features_extractor_class=FlattenExtractor."
+        )

@@ -7,6 +7,15 @@ from torch import nn
 from torch.nn import functional as F
 
 
+def mean_over_critics(every_q: th.Tensor) -> th.Tensor:
+    """
+    :param every_q: The values of the ``n_critics`` Q-networks, stacked along the first dimension.
+    :return: Their mean: the Q-value HMP uses everywhere but in each network's own loss (targets, E-step,
+        deterministic actions). With one critic, its values.
+    """
+    return every_q.mean(0)
+
+
 class ActionSetCritic(ContinuousCritic):
     """
     SB3's ``ContinuousCritic`` (the same layers, names and ``forward``), plus ``q_values_at_actions``: Q(s, a) for N
@@ -37,4 +46,4 @@ class ActionSetCritic(ContinuousCritic):
             for layer in list(q_net)[1:]:
                 hidden = hidden.relu_() if isinstance(layer, nn.ReLU) else layer(hidden)
             values.append(hidden.squeeze(-1))
-        return th.stack(values).mean(0)
+        return mean_over_critics(th.stack(values))

@@ -1,6 +1,5 @@
 """HMP: Hyperparameter Mixture Policies trained with MPO and a Retrace critic, as an SB3 off-policy algorithm."""
 
-import inspect
 import io
 import os
 import pathlib
@@ -16,8 +15,6 @@ from stable_baselines3.common.logger import HumanOutputFormat
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.preprocessing import is_image_space
-from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 
@@ -38,18 +35,12 @@ from sb3_hmp.common.mpo_losses import (
 )
 from sb3_hmp.common.numerical_guards import check_duals, check_finite_tensor
 from sb3_hmp.common.retrace import retrace_targets
-from sb3_hmp.hmp.argument_checks import check_sb3_arguments
+from sb3_hmp.hmp.argument_checks import check_hmp_arguments, check_sb3_arguments, check_spaces
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
-from sb3_hmp.hmp.critic import ActionSetCritic
+from sb3_hmp.hmp.critic import ActionSetCritic, mean_over_critics
 from sb3_hmp.hmp.policies import CnnPolicy, HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy, MultiInputPolicy
 
 SelfHMP = TypeVar("SelfHMP", bound="HMP")
-
-
-def _check_positive(name: str, value: Any, integer: bool = False) -> None:
-    kind = int if integer else (int, float)
-    if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value) or value <= 0:
-        raise ValueError(f"HMP: {name} must be a positive {'integer' if integer else 'number'}, got {value!r}.")
 
 
 def _map_observations(function: Any, *observations: PyTorchObs) -> PyTorchObs:
@@ -89,7 +80,8 @@ class HMP(OffPolicyAlgorithm):
         ``sequence_length`` states).
     :param sequence_length: Length of the Retrace windows: 10 (paper).
     :param n_action_samples: Actions sampled per state for the E-step and V(s): 20 (Acme).
-    :param tau: Unused (targets are hard copies); kept for the SB3 signature.
+    :param tau: Must stay 1.0: the targets are hard copies every ``target_update_interval`` (critic) and
+        ``target_policy_update_interval`` (policy) gradient steps, as in Acme's MPO; kept for the SB3 signature.
     :param gamma: Discount factor: 0.99 (Acme).
     :param train_freq: Update the model every ``train_freq`` steps: 1.
     :param gradient_steps: Gradient steps per rollout: 2, so two per env step (-1: as many as env steps collected).
@@ -182,32 +174,25 @@ class HMP(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        if action_noise is not None:
-            raise ValueError(
-                "HMP: action_noise is not supported: the mixture policy explores by sampling, and added noise would make "
-                "the stored behaviour density wrong. Remove action_noise (or use a wider init_std component)."
-            )
-        for name in ("sequence_length", "n_action_samples", "squash_steps", "target_update_interval"):
-            _check_positive(name, locals()[name], integer=True)
-        if target_policy_update_interval is not None:
-            _check_positive("target_policy_update_interval", target_policy_update_interval, integer=True)
-        for name in (
-            "epsilon",
-            "epsilon_selector",
-            "epsilon_penalty",
-            "initial_temperature",
-            "initial_selector_multiplier",
-            "dual_learning_rate",
-            "max_grad_norm",
-        ):
-            _check_positive(name, locals()[name])
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-            raise ValueError(f"HMP: batch_size must be a positive integer, got {batch_size!r}.")
-        if not isinstance(kl_per_action_dim, bool):
-            raise ValueError(f"HMP: kl_per_action_dim must be True or False, got {kl_per_action_dim!r}.")
-        if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):
-            raise ValueError(f"HMP: retrace_lambda must be in [0, 1], got {retrace_lambda!r}. Acme uses 0.95.")
-
+        check_hmp_arguments(
+            action_noise=action_noise,
+            tau=tau,
+            batch_size=batch_size,
+            sequence_length=sequence_length,
+            n_action_samples=n_action_samples,
+            squash_steps=squash_steps,
+            target_update_interval=target_update_interval,
+            target_policy_update_interval=target_policy_update_interval,
+            retrace_lambda=retrace_lambda,
+            epsilon=epsilon,
+            epsilon_selector=epsilon_selector,
+            epsilon_penalty=epsilon_penalty,
+            kl_per_action_dim=kl_per_action_dim,
+            initial_temperature=initial_temperature,
+            initial_selector_multiplier=initial_selector_multiplier,
+            dual_learning_rate=dual_learning_rate,
+            max_grad_norm=max_grad_norm,
+        )
         check_sb3_arguments(
             policy,
             self.policy_aliases,
@@ -229,7 +214,7 @@ class HMP(OffPolicyAlgorithm):
         if env is not None:
             env = maybe_make_env(env, verbose)
             # SB3's own checks are assertions; ours run first and say how to fix the env.
-            self._check_spaces(env.observation_space, env.action_space, policy, policy_kwargs)
+            check_spaces(env.observation_space, env.action_space, policy, self.policy_aliases, policy_kwargs)
         super().__init__(
             policy,
             env,
@@ -274,50 +259,6 @@ class HMP(OffPolicyAlgorithm):
 
         if _init_setup_model:
             self._setup_model()
-
-    @classmethod
-    def _check_spaces(
-        cls,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        policy: str | type[HMPPolicy],
-        policy_kwargs: dict[str, Any] | None,
-    ) -> None:
-        if not isinstance(action_space, spaces.Box):
-            raise ValueError(
-                f"HMP: the action space must be a gymnasium.spaces.Box, got {type(action_space).__name__}. "
-                "HMP acts in a continuous box; wrap discrete-action envs or use DQN/PPO."
-            )
-        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
-            raise ValueError(
-                "HMP: the action space must be bounded (finite low and high), because components act in the normalized "
-                "box [-1, 1]. Rescale the env's actions, e.g. with gymnasium.wrappers.RescaleAction."
-            )
-        policy_class = cls.policy_aliases[policy] if isinstance(policy, str) else policy
-        explicit = (policy_kwargs or {}).get("features_extractor_class")
-        extractor = explicit or inspect.signature(policy_class).parameters["features_extractor_class"].default
-        if isinstance(observation_space, spaces.Dict):
-            if extractor is FlattenExtractor:
-                raise ValueError(
-                    "HMP: Dict observations need policy='MultiInputPolicy' (SB3's CombinedExtractor for the actor, the "
-                    "selector and the critic), or a features_extractor_class that takes a dict."
-                )
-        elif extractor is CombinedExtractor:
-            raise ValueError(
-                f"HMP: MultiInputPolicy (CombinedExtractor) needs Dict observations, got {type(observation_space).__name__}. "
-                "Use policy='MlpPolicy'."
-            )
-        elif (
-            explicit is None
-            and extractor is FlattenExtractor
-            and is_image_space(observation_space, check_channels=False, normalized_image=False)
-            and len(observation_space.shape or ()) == 3
-        ):
-            raise ValueError(
-                "HMP: image observations need a CNN features extractor: pass policy='CnnPolicy' (SB3's NatureCNN, as for "
-                "SAC), or your own BaseFeaturesExtractor as policy_kwargs=dict(features_extractor_class=...). To feed the "
-                "raw pixels to an MLP, pass features_extractor_class=FlattenExtractor."
-            )
 
     def _setup_model(self) -> None:
         if self.replay_buffer_class is None:
@@ -479,11 +420,11 @@ class HMP(OffPolicyAlgorithm):
         with th.no_grad():
             mixture = self.actor_target(_map_observations(concatenate, observations, next_observations))
             current, following = mixture.split(n_states)
-            behaviour_log_probs_target = self.actor_target.log_prob(current, actions.unsqueeze(0)).squeeze(0)
+            target_log_probs_of_behaviour_actions = self.actor_target.log_prob(current, actions.unsqueeze(0)).squeeze(0)
             sampled_actions, _ = self.actor_target.sample(following, n_samples)
             q_at_actions = self.critic_target.q_values_at_actions(observations, actions.clamp(-1.0, 1.0).unsqueeze(0))
             sampled_q = self.critic_target.q_values_at_actions(next_observations, sampled_actions.clamp(-1.0, 1.0))
-        return following, sampled_actions, sampled_q, behaviour_log_probs_target, q_at_actions.squeeze(0)
+        return following, sampled_actions, sampled_q, target_log_probs_of_behaviour_actions, q_at_actions.squeeze(0)
 
     def _critic_targets(
         self, sequences: RetraceSequenceSamples, target_log_probs: th.Tensor, target_q: th.Tensor, sampled_q: th.Tensor
@@ -562,7 +503,7 @@ class HMP(OffPolicyAlgorithm):
         # Each of the n_critics Q-networks is fitted to the same targets; their mean is the Q-value elsewhere.
         every_q = th.cat(self.critic(observations, actions.clamp(-1.0, 1.0)), dim=-1).T  # [n_critics, B*T]
         critic_loss = masked_mean((every_q - targets) ** 2, mask).sum()
-        q_values = every_q.mean(0)
+        q_values = mean_over_critics(every_q)
         check_finite_tensor("critic loss", critic_loss, self._n_updates, {"Q(s, a)": q_values, "Retrace targets": targets})
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
@@ -671,24 +612,6 @@ class HMP(OffPolicyAlgorithm):
         """:return: One value per constraint name: the selector's, then ``reduce`` over each block of dimensions."""
         blocks = values[1:].reshape(-1, self._dims_per_constraint)
         return np.concatenate([values[:1], reduce(blocks, axis=1)])
-
-    def learn(
-        self: SelfHMP,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "HMP",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfHMP:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
 
     @classmethod
     def load(  # type: ignore[override]

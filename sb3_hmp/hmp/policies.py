@@ -344,11 +344,9 @@ class MixtureActor(nn.Module):
         return mixture_log_prob(mixture.selector_log_probs, self.component_log_probs(mixture, actions))
 
     def component_samples(self, mixture: MixtureDistribution, n_samples: int) -> th.Tensor:
-        """:return: Actions drawn from every component, shape [M, N, B, D] (no gradient)."""
-        with th.no_grad():
-            return th.cat(
-                [family.sample(params, n_samples) for family, params in zip(self.families, mixture.group_params, strict=True)]
-            )
+        """:return: Actions drawn from every component, shape [M, N, B, D] (no gradient: each family samples without)."""
+        groups = zip(self.families, mixture.group_params, strict=True)
+        return th.cat([family.sample(params, n_samples) for family, params in groups])
 
     def sample(self, mixture: MixtureDistribution, n_samples: int) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -356,11 +354,10 @@ class MixtureActor(nn.Module):
 
         :return: Actions [N, B, D] (no gradient) and the chosen component indices [N, B].
         """
-        with th.no_grad():
-            all_samples = self.component_samples(mixture, n_samples)  # [M, N, B, D]
-            chosen = th.distributions.Categorical(logits=mixture.selector_log_probs).sample((n_samples,))  # [N, B]
-            index = chosen.unsqueeze(0).unsqueeze(-1).expand(1, *all_samples.shape[1:])
-            return all_samples.gather(0, index).squeeze(0), chosen
+        all_samples = self.component_samples(mixture, n_samples)  # [M, N, B, D]
+        chosen = th.distributions.Categorical(logits=mixture.selector_log_probs.detach()).sample((n_samples,))  # [N, B]
+        index = chosen.unsqueeze(0).unsqueeze(-1).expand(1, *all_samples.shape[1:])
+        return all_samples.gather(0, index).squeeze(0), chosen
 
     def component_point_actions(self, mixture: MixtureDistribution) -> th.Tensor:
         """
@@ -653,14 +650,6 @@ class HMPPolicy(BasePolicy):
         q_values = self.critic.q_values_at_actions(observation, candidates)  # [M, B]
         best = q_values.masked_fill(~eligible, -th.inf).argmax(0)
         return candidates[best, states], best
-
-    @staticmethod
-    def mean_q(q_values: tuple[th.Tensor, ...]) -> th.Tensor:
-        """
-        :param q_values: The outputs of the ``n_critics`` Q-networks, each of shape [B, 1].
-        :return: Their mean, shape [B]: the Q-value of an ensemble (with one critic, its output).
-        """
-        return th.cat(q_values, dim=-1).mean(-1)
 
     def act_with_log_prob(self, observation: PyTorchObs) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """

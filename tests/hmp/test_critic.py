@@ -6,7 +6,6 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_hmp import HMP
-from sb3_hmp.hmp.policies import HMPPolicy
 from tests.hmp.test_stored_densities_and_trust_regions import QuadraticBowlEnv
 from tests.hmp.toy_envs import GoalReachEnv
 
@@ -21,7 +20,8 @@ def repeated_state_q_values(critic, observations, actions: th.Tensor) -> th.Tens
     repeated = (
         {key: repeat(value) for key, value in observations.items()} if isinstance(observations, dict) else repeat(observations)
     )
-    return HMPPolicy.mean_q(critic(repeated, actions.flatten(0, 1))).view(n_actions, -1)
+    # The plain ensemble mean of SB3's forward, one output column per Q-network.
+    return th.cat(critic(repeated, actions.flatten(0, 1)), dim=-1).mean(-1).view(n_actions, -1)
 
 
 def model_for(env_kind: str, n_critics: int, critic_activation_fn: type[th.nn.Module] = th.nn.ReLU) -> HMP:

@@ -68,6 +68,7 @@ def test_bad_spaces_are_rejected_before_training(policy, observation_space, acti
         (dict(action_noise=NormalActionNoise(np.zeros(1), np.ones(1))), "action_noise is not supported"),
         (dict(sequence_length=0), "sequence_length"),
         (dict(retrace_lambda=1.5), "retrace_lambda"),
+        (dict(tau=0.005), "tau must be 1.0.*target_update_interval"),
         (dict(epsilon=-0.1), "epsilon"),
         (dict(squash_steps=0), "squash_steps"),
     ],
