@@ -1,5 +1,7 @@
 """CnnPolicy: HMP on pixel observations with SB3's NatureCNN, uint8 replay storage and image normalization."""
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 import torch as th
@@ -15,6 +17,7 @@ from tests.hmp.toy_envs import ImageEnv, TinyCNN
 LEARNING_SEEDS = (0, 1, 2, 3, 4)
 LEARNING_STEPS = 3000
 LEARNED_MEDIAN_RETURN = -6.0
+MEAN_MARGIN_OVER_DOING_NOTHING = 5.0
 TINY = dict(learning_starts=50, batch_size=4, sequence_length=4, n_action_samples=4, gradient_steps=1, buffer_size=1000)
 POLICY = dict(components="NC2", net_arch=[32], selector_net_arch=[16], critic_net_arch=[32])
 
@@ -25,10 +28,33 @@ def _images(n: int = 8, seed: int = 100) -> np.ndarray:
     return np.stack([env.reset(seed=seed + index)[0] for index in range(n)])
 
 
+def _images_at_offsets(offsets: np.ndarray) -> np.ndarray:
+    """:return: Images of the point at 0 with the target at each offset, shape [n, 36, 36, 3]."""
+    env = PixelReachEnv()
+    env.reset(seed=0)
+    images = []
+    for offset in offsets:
+        env.position, env.target = 0.0, float(offset)
+        images.append(env._image())
+    return np.stack(images)
+
+
+def _mean_q_of_staying(model: HMP, images: np.ndarray) -> float:
+    observations, _ = model.policy.obs_to_tensor(images)
+    with th.no_grad():
+        return float(model.critic.q_values_at_actions(observations, th.zeros(1, len(images), 1)).mean())
+
+
 def test_cnn_policy_learns_stores_uint8_and_predicts_the_same_after_load(tmp_path):
     model = HMP("CnnPolicy", make_vec_env(PixelReachEnv, seed=0), policy_kwargs=POLICY, seed=0, **TINY)
+    # The reward is minus the distance to the target, which the image shows only as the width of a green band: the
+    # critic must read it from the pixels to rate a near target above a far one.
+    near, far = _images_at_offsets(np.linspace(-0.1, 0.1, 8)), _images_at_offsets(np.r_[-1.9:-1.5:4j, 1.5:1.9:4j])
+    assert abs(_mean_q_of_staying(model, near) - _mean_q_of_staying(model, far)) < 0.1
     model.learn(300)
-    assert isinstance(model.policy, CnnPolicy) and model._n_updates > 0
+    assert isinstance(model.policy, CnnPolicy)
+    # Measured for seeds 0-3 after 300 steps: Q(near) - Q(far) = 6.6, 10.6, 13.1, 7.1 (before: below 0.02).
+    assert _mean_q_of_staying(model, near) - _mean_q_of_staying(model, far) > 3.0
     for network in (model.actor, model.actor_target, model.critic, model.critic_target):
         assert isinstance(network.features_extractor, NatureCNN)
     assert model.actor.features_extractor is not model.critic.features_extractor
@@ -102,28 +128,33 @@ def test_cnn_policy_with_its_own_extractor_takes_images_nature_cnn_cannot():
     assert action.shape == (1,)
 
 
-def _mean_return(model: HMP, n_episodes: int = 10, seed: int = 1000) -> float:
-    """:return: The deterministic policy's mean return over ``n_episodes`` fixed episodes."""
+def _mean_return(act: Callable[[np.ndarray], np.ndarray], n_episodes: int = 10, seed: int = 1000) -> float:
+    """:return: The mean return of ``act`` (observation to action) over ``n_episodes`` fixed episodes."""
     env = PixelReachEnv()
     total = 0.0
     for episode in range(n_episodes):
         observation, _ = env.reset(seed=seed + episode)
         done = False
         while not done:
-            action, _ = model.predict(observation, deterministic=True)
-            observation, reward, terminated, truncated, _ = env.step(action)
+            observation, reward, terminated, truncated, _ = env.step(act(observation))
             total += float(reward)
             done = terminated or truncated
     return total / n_episodes
+
+
+def _deterministic_policy(model: HMP) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda observation: model.predict(observation, deterministic=True)[0]
 
 
 @pytest.mark.slow
 def test_cnn_policy_learns_to_reach_the_target_from_pixels():
     # Mean deterministic returns on the evaluation episodes: doing nothing -14.7, uniform random actions -15.1, moving
     # straight to the target -1.4. Some seeds settle on one constant action into a wall before the critic tells
-    # actions apart and stay there (measured: seed 2 until 5000 steps), so the median over five seeds is checked.
-    # Measured after 3000 steps, seeds 0-4: -2.70, -2.00, -13.45, -18.81, -2.03 (median -2.70; 11 minutes on a busy
-    # 2-core CPU, about 2.5 minutes of CPU time a seed).
+    # actions apart and stay there (measured: seed 2 until 5000 steps), so the median over five seeds is checked, and
+    # the mean must beat doing nothing by a margin, so that failing seeds cannot hide behind the median.
+    # Measured after 3000 steps, seeds 0-4: -2.70, -2.00, -13.45, -18.81, -2.03 (median -2.70, mean -7.80; 11 minutes
+    # on a busy 2-core CPU, about 2.5 minutes of CPU time a seed).
+    do_nothing = _mean_return(lambda observation: np.zeros(1, np.float32))
     returns = []
     for seed in LEARNING_SEEDS:
         model = HMP(
@@ -141,8 +172,10 @@ def test_cnn_policy_learns_to_reach_the_target_from_pixels():
             seed=seed,
             policy_kwargs=dict(components="NC2", net_arch=[64], selector_net_arch=[32], critic_net_arch=[64, 64]),
         )
-        before = _mean_return(model)
+        before = _mean_return(_deterministic_policy(model))
         model.learn(LEARNING_STEPS)
-        returns.append(_mean_return(model))
+        returns.append(_mean_return(_deterministic_policy(model)))
         print(f"PixelReachEnv seed {seed}: deterministic return {before:.2f} -> {returns[-1]:.2f} in {LEARNING_STEPS} steps")
-    assert float(np.median(returns)) >= LEARNED_MEDIAN_RETURN, f"returns {np.round(returns, 2)} after {LEARNING_STEPS} steps"
+    message = f"returns {np.round(returns, 2)} after {LEARNING_STEPS} steps, doing nothing {do_nothing:.2f}"
+    assert float(np.median(returns)) >= LEARNED_MEDIAN_RETURN, message
+    assert float(np.mean(returns)) >= do_nothing + MEAN_MARGIN_OVER_DOING_NOTHING, message

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from scipy.stats import norm
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_hmp import HMP
@@ -47,8 +48,8 @@ class QuadraticBowlEnv(gym.Env):
         return self._observation, reward, False, self._steps >= 25, {}
 
 
-def frozen_nkcd(**kwargs) -> HMP:
-    """NKCD that collects but never trains (``gradient_steps=0``), so every stored action comes from one policy."""
+def frozen_nkcd(components: str = "NKCD", **kwargs) -> HMP:
+    """A mixture that collects but never trains (``gradient_steps=0``), so every stored action comes from one policy."""
     return HMP(
         "MlpPolicy",
         make_vec_env(QuadraticBowlEnv, n_envs=2, seed=3),
@@ -57,29 +58,50 @@ def frozen_nkcd(**kwargs) -> HMP:
         sequence_length=4,
         n_action_samples=4,
         gradient_steps=0,
-        policy_kwargs=dict(components="NKCD", net_arch=[16], selector_net_arch=[8]),
+        policy_kwargs=dict(components=components, net_arch=[16], selector_net_arch=[8]),
         seed=0,
         **kwargs,
     )
 
 
+def _nc2_log_density(model: HMP, observations: th.Tensor, actions: np.ndarray) -> np.ndarray:
+    """
+    NC2's mixture density in closed form, from its parameters: the selector's weights of N(mean, std) (scipy) and of
+    the bang-bang head's eq. (9) pseudo-density, P(bin) / 0.1 on each bin's ball [0.9, 1] or [-1, -0.9] inside the box
+    and 1e-8 elsewhere, per dimension.
+    """
+    with th.no_grad():
+        mixture = model.actor(observations)
+    selector = mixture.selector_log_probs.exp().numpy()  # [B, 2]: Gaussian, bang-bang
+    gaussian_params, categorical_params = mixture.group_params
+    mean, std = gaussian_params["mean"][0].numpy(), gaussian_params["std"][0].numpy()  # [B, D]
+    bins = categorical_params["logits"][0].softmax(-1).numpy()  # [B, D, 2]: P(-1), P(+1)
+    gaussian = norm.pdf(actions, mean, std).prod(-1)
+    upper = (actions >= 0.9) & (actions <= 1.0)
+    lower = (actions <= -0.9) & (actions >= -1.0)
+    bang_bang = np.where(upper, bins[..., 1] / 0.1, np.where(lower, bins[..., 0] / 0.1, 1e-8)).prod(-1)
+    return np.log(selector[:, 0] * gaussian + selector[:, 1] * bang_bang)
+
+
 @pytest.mark.parametrize("squash_steps", [1, 2])
 def test_stored_behaviour_log_probs_are_the_policys_density_of_the_stored_raw_actions(squash_steps):
-    model = frozen_nkcd(squash_steps=squash_steps).learn(200)
+    model = frozen_nkcd("NC2", squash_steps=squash_steps).learn(200)
     buffer = model.replay_buffer
     rows = buffer.pos
     observations = th.as_tensor(buffer.observations[:rows].reshape(rows * 2, -1))
-    actions = th.as_tensor(buffer.actions[:rows].reshape(rows * 2, ACTION_DIM))
+    actions = buffer.actions[:rows].reshape(rows * 2, ACTION_DIM)
     stored = buffer.behaviour_log_probs[:rows].reshape(rows * 2)
-    with th.no_grad():
-        recomputed = model.actor.log_prob(model.actor(observations), actions.unsqueeze(0)).squeeze(0).numpy()
     # Each stored transition starts with the action a_t taken at s_t: uniform warm-up actions have density
     # 2^-D on the box, the policy's own ones the mixture's (pseudo-)density of the raw sample.
     warm_up = np.isclose(stored, -ACTION_DIM * np.log(2.0), rtol=0, atol=1e-6)
     assert 0 < warm_up.sum() < len(stored)
-    assert np.all(np.abs(actions[warm_up].numpy()) <= 1.0)
+    assert np.all(np.abs(actions[warm_up]) <= 1.0)
     policy_rows = ~warm_up
-    np.testing.assert_allclose(stored[policy_rows], recomputed[policy_rows], rtol=1e-5, atol=1e-4)
+    expected = _nc2_log_density(model, observations, actions)
+    np.testing.assert_allclose(stored[policy_rows], expected[policy_rows], rtol=1e-5, atol=1e-4)
+    # Both members acted: the reference is checked on the Gaussian's samples and on the bang-bang head's.
+    in_balls = (np.abs(actions[policy_rows]) >= 0.9).all(-1) & (np.abs(actions[policy_rows]) <= 1.0).all(-1)
+    assert 0 < in_balls.sum() < policy_rows.sum()
 
 
 @pytest.mark.parametrize("per_dim, expected_count", [(True, 1 + len(NKCD_PARAMETERS) * ACTION_DIM), (False, 1 + 7)])

@@ -3,11 +3,14 @@ scripts/score_drift.py: with flat weights and samples from the mixture itself, n
 (mixtures) and at the extremes of each component family (``GRID``).
 """
 
+import math
+
 import pytest
 import torch as th
 
+from sb3_hmp.common.components import kumaraswamy
 from sb3_hmp.common.components.discrete import DiscreteFamily
-from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION
+from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION, kumaraswamy_log_prob_from_logs
 from tests.script_module import load_script
 
 score_drift = load_script("score_drift")
@@ -54,6 +57,27 @@ def test_every_component_has_zero_expected_score_at_its_extremes(point):
     assert all(row.standard_error > 0 or row.mean == 0 for row in rows)
     drifting = [(row.parameter, row.index, round(row.z, 1)) for row in rows if abs(row.z) >= Z_BOUND]
     assert not drifting
+
+
+def test_the_grid_catches_the_former_edge_scoring_of_the_kumaraswamy(monkeypatch):
+    # Negative control: score an exact edge sample by the density at the clamped point x = tiny (or 1 - tiny), as the
+    # Kumaraswamy did before its edges were scored by their rounding cells. The edge terms of ``log_prob`` are
+    # log(tail mass / cell) - log 2; these tails make them log f(tiny) - log 2 instead.
+    tiny = th.finfo(th.float32).tiny
+
+    def lower_tail_at_the_clamp(log_cell, a, b):
+        return kumaraswamy_log_prob_from_logs(th.tensor(math.log(tiny)), a, b) + log_cell
+
+    def upper_tail_at_the_clamp(log1p_minus_cell, a, b):
+        log_cell = math.log(-math.expm1(log1p_minus_cell))
+        return kumaraswamy_log_prob_from_logs(th.tensor(math.log1p(-tiny)), a, b) + log_cell
+
+    monkeypatch.setattr(kumaraswamy, "_log_lower_tail", lower_tail_at_the_clamp)
+    monkeypatch.setattr(kumaraswamy, "_log_upper_tail", upper_tail_at_the_clamp)
+    for a, b in ((MIN_CONCENTRATION, 5.0), (5.0, MIN_CONCENTRATION)):
+        (point,) = [point for point in score_drift.GRID if point.params.get("a") == a and point.params.get("b") == b]
+        rows = score_drift.component_score_drift(point, n_samples=GRID_SAMPLES, seed=0)
+        assert max(abs(row.z) for row in rows) > 2 * Z_BOUND, (point.label, [round(row.z, 1) for row in rows])
 
 
 def test_the_kumaraswamy_grid_spans_its_concentration_range():

@@ -53,8 +53,9 @@ def test_sweep_on_a_cluster_runs_its_trials_on_both_nodes(cluster, tmp_path):
     assert set(table["status"]) == {0}
     assert (table["timesteps"] == 200).all()
     assert table["final_return"].notna().all()
-    # Each trial ran on its own node of this cluster.
+    # Each trial ran on its own node of this cluster. The node ids tell the nodes apart; their IPs cannot, since the
+    # nodes of a test cluster share this machine's address.
     assert sorted(table["node_id"]) == sorted(node.node_id for node in cluster.list_all_nodes())
-    assert set(table["node_ip"]) == {cluster.head_node.node_ip_address}
     assert sorted(path.name for path in (logs / "hmp_tiny").iterdir()) == [f"{TASK}_1", f"{TASK}_2"]
+    # The report names where each trial ran.
     assert f"| {cluster.head_node.node_ip_address} |" in (logs / "sweep_results.md").read_text()
