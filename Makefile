@@ -15,7 +15,7 @@ TASKS ?=
 
 .PHONY: install test pytest pytest-default-kernels test-cuda test-slow lint format check-codestyle type commit-checks clean train-demo \
 	bench-update bench-step bench-envs soak benchmark-dmc benchmark-anymal benchmark-metaworld benchmark-fig3 benchmark-fig4 \
-	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-robustness benchmark-resume results-table \
+	benchmark-fig5 benchmark-fig7 benchmark-hoof benchmark-results benchmark-robustness benchmark-resume results-table manipulation-table \
 	benchmark-robustness-anymal benchmark-robustness-finger benchmark-robustness-cartpole robustness-table plots
 
 # torch is installed first, so the torch range in setup.cfg adds nothing. On this project's CI machines pip finds a
@@ -119,6 +119,11 @@ benchmark-anymal:
 benchmark-metaworld:
 	$(BENCHMARK) --steps $(or $(STEPS),100000) --algos hmp sac --tasks $(or $(TASKS),$(METAWORLD_TASKS)) \
 		-f logs/benchmark-metaworld
+
+# docs/results.md, "Manipulation": copies the study's small files to docs/results/manipulation/ and redraws its table
+# and success-rate curves from them.
+manipulation-table:
+	$(PYTHON) scripts/manipulation_table.py $(if $(wildcard logs/benchmark-metaworld),-f logs/benchmark-metaworld)
 
 # docs/results.md: SB3 SAC (zoo_configs/sac.yml) beside HMP's MPO, NC2 and NKCD presets at 100k env steps (STEPS), an
 # evaluation every 10k; then `make results-table` copies the runs' small files to docs/results/ and redraws the table.

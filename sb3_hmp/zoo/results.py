@@ -24,6 +24,8 @@ class RunRecord:
     :param mean_returns: Mean evaluation return at each of them.
     :param wall_time_s: Training time (final model's time stamp minus that of ``args.yml``), or NaN while running.
     :param hyperparams: The hyperparameters the run used (rl-zoo's ``config.yml``: the file's entry and ``-params``).
+    :param success_rates: The fraction of each evaluation's episodes that succeeded (``successes``, the key SB3's
+        ``EvalCallback`` writes from ``info["is_success"]``), None for a task that reports no success.
     """
 
     algo: str
@@ -34,6 +36,14 @@ class RunRecord:
     mean_returns: np.ndarray
     wall_time_s: float
     hyperparams: dict = field(default_factory=dict)
+    success_rates: np.ndarray | None = None
+
+    def steps_to_success(self, rate: float) -> int | None:
+        """:return: The env steps of the first evaluation whose success rate reached ``rate``, None if none did."""
+        if self.success_rates is None:
+            return None
+        reached = np.flatnonzero(self.success_rates >= rate)
+        return int(self.timesteps[reached[0]]) if reached.size else None
 
     @property
     def updates_per_env_step(self) -> float:
@@ -116,6 +126,7 @@ def read_run(run_folder: Path) -> RunRecord | None:
         return None
     with np.load(evaluations) as data:
         timesteps, results = data["timesteps"], data["results"]
+        successes = data["successes"] if "successes" in data.files else None
     if len(timesteps) == 0:
         return None
     args = read_zoo_file(run_folder, "args.yml")
@@ -124,7 +135,10 @@ def read_run(run_folder: Path) -> RunRecord | None:
     mean_returns = results.mean(axis=1)
     wall_time_s = _wall_time(run_folder, env_id)
     hyperparams = read_zoo_file(run_folder, "config.yml")
-    return RunRecord(run_folder.parent.name, env_id, seed, run_folder, timesteps, mean_returns, wall_time_s, hyperparams)
+    success_rates = None if successes is None or successes.size == 0 else successes.astype(float).mean(axis=1)
+    return RunRecord(
+        run_folder.parent.name, env_id, seed, run_folder, timesteps, mean_returns, wall_time_s, hyperparams, success_rates
+    )
 
 
 def find_runs(log_folders: list[Path]) -> list[RunRecord]:

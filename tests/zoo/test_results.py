@@ -74,3 +74,17 @@ def test_final_and_best_are_means_over_each_evaluations_episodes(tmp_path):
 )
 def test_the_action_samples_are_read_from_the_runs_configuration(tmp_path, algo, config, expected):
     assert _run_with_config(tmp_path, algo, config).action_samples == expected
+
+
+def test_success_rates_and_the_steps_to_a_rate_come_from_the_evaluations_successes(tmp_path):
+    folder = tmp_path / "hmp" / "sb3_hmp-metaworld-drawer-close-v3_1"
+    folder.mkdir(parents=True)
+    # Four evaluations of five episodes: 0/5, 2/5, 4/5 and 3/5 succeeded.
+    successes = np.array([[0, 0, 0, 0, 0], [1, 0, 1, 0, 0], [1, 1, 1, 0, 1], [1, 1, 0, 1, 0]], dtype=bool)
+    np.savez(folder / "evaluations.npz", timesteps=np.array([10, 20, 30, 40]), results=np.zeros((4, 5)), successes=successes)
+    record = read_run(folder)
+    np.testing.assert_allclose(record.success_rates, [0.0, 0.4, 0.8, 0.6])
+    assert record.steps_to_success(0.8) == 30 and record.steps_to_success(0.4) == 20 and record.steps_to_success(0.9) is None
+    # A task without success (the Control Suite) has none.
+    np.savez(folder / "evaluations.npz", timesteps=np.array([10]), results=np.zeros((1, 5)), successes=np.zeros((0,)))
+    assert read_run(folder).success_rates is None and read_run(folder).steps_to_success(0.8) is None
