@@ -138,7 +138,8 @@ benchmark-resume:
 	$(PYTHON) scripts/run_benchmark.py --resume --jobs $(JOBS) -f $(FOLDER)
 
 results-table:
-	$(PYTHON) scripts/results_table.py -f logs/results-dmc
+	$(PYTHON) scripts/results_table.py $(if $(wildcard logs/results-dmc),-f logs/results-dmc)
+	$(PYTHON) scripts/results_summary.py
 
 # Figure 3: N(sigma 0.3) + C2 and N(sigma 0.3) + C9 against their single components.
 benchmark-fig3:
