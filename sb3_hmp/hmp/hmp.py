@@ -613,6 +613,18 @@ class HMP(OffPolicyAlgorithm):
         blocks = values[1:].reshape(-1, self._dims_per_constraint)
         return np.concatenate([values[:1], reduce(blocks, axis=1)])
 
+    def learn(
+        self: SelfHMP,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "HMP",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfHMP:
+        # Not a pass-through: the override exists for the tensorboard run name (HMP_1, ...), as in every SB3 algorithm.
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+
     @classmethod
     def load(  # type: ignore[override]
         cls: type[SelfHMP],
