@@ -5,6 +5,10 @@ rule, and the two CSV files compare the rules on the same models and the same ep
 
 Usage: python scripts/deterministic_eval.py logs/detstoch [more log folders] --rule point-action [--episodes 10]
     [--seed 1000] [--out docs/results/deterministic_eval/point-action.csv]
+       python scripts/deterministic_eval.py --compare former.csv point-action.csv
+
+``--compare`` prints the markdown table of docs/results.md, "Deterministic evaluation": one row per model, each rule's
+deterministic mean and the stochastic mean (the same under both rules: the rule changes only the deterministic action).
 
 Episode ``i`` of every model, in both modes and under both rules, starts from ``reset(seed=--seed + i)``; the stochastic
 mode samples from torch's RNG seeded with ``--seed``.
@@ -12,6 +16,7 @@ mode samples from torch's RNG seeded with ``--seed``.
 
 import argparse
 import csv
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -50,7 +55,31 @@ def is_hmp(algo: str) -> bool:
     return algo == "hmp" or variant_of(algo) is not None
 
 
+def comparison_table(files: list[Path]) -> str:
+    """:return: One markdown row per model of the first file: every file's deterministic mean, then the stochastic one."""
+    tables = [list(csv.DictReader(path.open())) for path in files]
+    rules = [table[0]["rule"] for table in tables]
+    header = ["task", "learner", "seed", "env steps"] + [f"deterministic, {rule}" for rule in rules] + ["stochastic"]
+    lines = ["| " + " | ".join(header) + " |", "|---|---|---:|---:|" + "---:|" * (len(rules) + 1)]
+    for row in (row for row in tables[0] if row["mode"] == "deterministic"):
+        key = (row["algo"], row["env_id"], row["seed"], row["steps"])
+
+        def cell(table: list[dict], mode: str, key: tuple = key) -> str:
+            match = [r for r in table if (r["algo"], r["env_id"], r["seed"], r["steps"]) == key and r["mode"] == mode]
+            return f"{match[0]['mean']} ± {match[0]['std']}" if match else "n/a"
+
+        task = row["env_id"].removeprefix("sb3_hmp/").removeprefix("dmc-").removesuffix("-v0")
+        cells = [cell(table, "deterministic") for table in tables] + [cell(tables[-1], "stochastic")]
+        lines.append("| " + " | ".join([task, row["algo"], row["seed"], row["steps"], *cells]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv and argv[0] == "--compare":
+        print(comparison_table([Path(path) for path in argv[1:]]), end="")
+        return 0
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("log_folders", nargs="+", type=Path)
     parser.add_argument("--rule", required=True, help="a name for the deterministic rule being measured")

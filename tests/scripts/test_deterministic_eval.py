@@ -41,3 +41,24 @@ def test_every_hmp_model_is_scored_in_both_modes_on_the_same_seeded_episodes(zoo
 def test_a_folder_without_finished_hmp_runs_is_refused(tmp_path):
     with pytest.raises(SystemExit):
         deterministic_eval.main([str(tmp_path), "--rule", "x", "--out", str(tmp_path / "x.csv")])
+
+
+def test_the_comparison_puts_each_rules_deterministic_mean_beside_the_stochastic_one(tmp_path, capsys):
+    header = "algo,env_id,seed,steps,rule,mode,mean,std,returns\n"
+    former, new = tmp_path / "former.csv", tmp_path / "new.csv"
+    former.write_text(
+        header
+        + "hmp_mpo,sb3_hmp/dmc-cartpole-swingup-v0,0,30000,former,deterministic,150.0,2.0,148 152\n"
+        + "hmp_mpo,sb3_hmp/dmc-cartpole-swingup-v0,0,30000,former,stochastic,300.0,5.0,295 305\n"
+    )
+    new.write_text(
+        header
+        + "hmp_mpo,sb3_hmp/dmc-cartpole-swingup-v0,0,30000,point-action,deterministic,400.0,1.0,399 401\n"
+        + "hmp_mpo,sb3_hmp/dmc-cartpole-swingup-v0,0,30000,point-action,stochastic,300.0,5.0,295 305\n"
+    )
+    assert deterministic_eval.main(["--compare", str(former), str(new)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert (
+        lines[0] == "| task | learner | seed | env steps | deterministic, former | deterministic, point-action | stochastic |"
+    )
+    assert lines[2] == "| cartpole-swingup | hmp_mpo | 0 | 30000 | 150.0 ± 2.0 | 400.0 ± 1.0 | 300.0 ± 5.0 |"
