@@ -48,7 +48,10 @@ sb3_hmp/anymal-walk-v0:
   <<: *anymal
   policy_kwargs: "dict(components='N0.3', critic_net_arch=[256, 256])"
 
-# Metaworld v3 (MT1, random goals, 500-step episodes); is_success goes to the monitor files for the plots.
+# Metaworld v3 (MT1, random goals, 500-step episodes); is_success (success at any step) goes to the monitor files.
+# The Control Suite entry, measured on drawer-close at 20k env steps, seed 0 (docs/results.md, "Manipulation",
+# docs/results/manipulation/diagnosis/hmp/): deterministic success 1.0 from 10k on, SAC 0.0-0.2. The 100k study of
+# `make benchmark-metaworld` is still to run; no setting here is tuned for Metaworld.
 sb3_hmp/metaworld-reach-v3: &metaworld
   <<: *dmc
   monitor_kwargs: "dict(info_keywords=('is_success',))"
