@@ -152,8 +152,10 @@ def test_cnn_policy_learns_to_reach_the_target_from_pixels():
     # straight to the target -1.4. Some seeds settle on one constant action into a wall before the critic tells
     # actions apart and stay there (measured: seed 2 until 5000 steps), so the median over five seeds is checked, and
     # the mean must beat doing nothing by a margin, so that failing seeds cannot hide behind the median.
-    # Measured after 3000 steps, seeds 0-4: -2.70, -2.00, -13.45, -18.81, -2.03 (median -2.70, mean -7.80; 11 minutes
-    # on a busy 2-core CPU, about 2.5 minutes of CPU time a seed).
+    # Measured after 3000 steps, seeds 0-4, under the former deterministic rule: -2.70, -2.00, -13.45, -18.81, -2.03
+    # (median -2.70, mean -7.80; 11 minutes on a busy 2-core CPU, about 2.5 minutes of CPU time a seed). Under the
+    # point actions (2026-12-22): -2.04, -1.87, -18.81, -18.81, -14.95, so this test fails (median -14.95): seeds 2-4
+    # act into a wall. Open: why the clipped mean and the most likely bin lose there what the former rule kept.
     do_nothing = _mean_return(lambda observation: np.zeros(1, np.float32))
     returns = []
     for seed in LEARNING_SEEDS:

@@ -1,0 +1,33 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 32
+  - - epsilon
+    - 0.1
+  - - gradient_steps
+    - 2
+  - - learning_rate
+    - 0.0002
+  - - learning_starts
+    - 1000
+  - - monitor_kwargs
+    - dict(info_keywords=('is_success',))
+  - - n_action_samples
+    - 20
+  - - n_timesteps
+    - 1000000.0
+  - - normalize
+    - dict(norm_obs=False, norm_reward=True)
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(components='NKCD', critic_net_arch=[256, 256])
+  - - retrace_lambda
+    - 0.95
+  - - sequence_length
+    - 10
+  - - squash_steps
+    - 2
+  - - target_update_interval
+    - 100
+  - - train_freq
+    - 1
