@@ -97,10 +97,7 @@ def glance(runs: list[RunRecord]) -> str:
 
 
 def _replaced(path: Path, marker: str, text: str) -> str:
-    begin, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
-    content = results_table.check_markers(path, begin, end)
-    head, rest = content.split(begin, 1)
-    return f"{head}{begin}\n{text}{end}{rest.split(end, 1)[1]}"
+    return results_table.replaced_between_markers(path, text, f"<!-- {marker} -->", f"<!-- /{marker} -->")
 
 
 def main(argv: list[str] | None = None) -> int:

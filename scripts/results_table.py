@@ -325,12 +325,17 @@ def check_markers(document: Path, begin: str = BEGIN, end: str = END) -> str:
     return content
 
 
-def write_between_markers(document: Path, text: str, begin: str = BEGIN, end: str = END) -> None:
-    """Replace what lies between the ``begin`` and ``end`` markers of ``document`` with ``text``."""
+def replaced_between_markers(document: Path, text: str, begin: str = BEGIN, end: str = END) -> str:
+    """:return: The document's text with what lies between the ``begin`` and ``end`` markers replaced by ``text``."""
     content = check_markers(document, begin, end)
     head, rest = content.split(begin, 1)
     _, tail = rest.split(end, 1)
-    document.write_text(f"{head}{begin}\n{text}{end}{tail}")
+    return f"{head}{begin}\n{text}{end}{tail}"
+
+
+def write_between_markers(document: Path, text: str, begin: str = BEGIN, end: str = END) -> None:
+    """Replace what lies between the ``begin`` and ``end`` markers of ``document`` with ``text``."""
+    document.write_text(replaced_between_markers(document, text, begin, end))
 
 
 def main(argv: list[str] | None = None) -> int:
