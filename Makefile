@@ -72,7 +72,7 @@ bench-update:
 # Wall-clock ms per env step of HMP NKCD and MPO beside SB3 SAC at their zoo entries, with the gradient step's FLOP
 # floor (docs/performance.md); TASKS overrides the three tasks, BENCH_STEP_ARGS adds options (e.g. --device cuda).
 bench-step:
-	$(PYTHON) scripts/bench_step.py $(if $(TASKS),--tasks $(TASKS)) --out logs/bench_step $(BENCH_STEP_ARGS)
+	$(PYTHON) scripts/bench_step.py $(if $(TASKS),--tasks $(TASKS)) --hmp-variants compile:true --out logs/bench_step $(BENCH_STEP_ARGS)
 
 bench-envs:
 	$(PYTHON) scripts/bench_envs.py

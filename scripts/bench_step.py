@@ -436,6 +436,8 @@ def measure_task(task: str, learners: list[str], arguments: argparse.Namespace, 
             "x_floor": gradient_median / floor_median if floor_median else None,
         }
         if isinstance(model, HMP):
+            # The first (compiling) call's wall-clock, within the warm-up; None for an eager learner.
+            record["compile_seconds"] = model._losses_of_step.compile_seconds
             matmuls = floor_matmuls(model)
             record["floor_gflop"] = floor_flops(matmuls) / 1e9
             record["floor_matmuls"] = len(matmuls)
@@ -452,14 +454,14 @@ def cell(value: float | None, digits: int = 2) -> str:
 def markdown_tables(records: list[dict[str, Any]]) -> str:
     """:return: The per-learner table, and per task the NKCD/MPO ratios where both ran."""
     lines = [
-        "| task | action dim | learner | ms per env step | ratio to SAC | gradient step ms | floor ms | x floor |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | action dim | learner | ms per env step | ratio to SAC | gradient step ms | floor ms | x floor | compile s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for record in records:
         lines.append(
             f"| {record['task']} | {record['action_dim']} | {record['label']} | {cell(record['env_step_ms_median'])} | "
             f"{cell(record['ratio_to_sac'])} | {cell(record['gradient_step_ms_median'])} | "
-            f"{cell(record['floor_ms_median'])} | {cell(record['x_floor'], 1)} |"
+            f"{cell(record['floor_ms_median'])} | {cell(record['x_floor'], 1)} | {cell(record.get('compile_seconds'), 0)} |"
         )
     by_task: dict[str, dict[str, dict[str, Any]]] = {}
     for record in records:
@@ -479,12 +481,12 @@ def markdown_tables(records: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def profile_gradient_steps(arguments: argparse.Namespace, device: th.device) -> tuple[list[dict[str, Any]], float]:
+def profile_gradient_steps(arguments: argparse.Namespace, device: th.device) -> tuple[list[dict[str, Any]], float, float]:
     """
     Run ``--profile-steps`` gradient steps of one learner under ``torch.profiler``.
 
     :return: The top ``--profile-top`` ops by self CPU time (name, calls, self CPU ms, share of all self CPU time),
-        and the wall-clock milliseconds per profiled step.
+        the wall-clock milliseconds per profiled step, and the aten op calls per step.
     """
     task = arguments.profile_task or arguments.tasks[0]
     model, _ = build_learner(
@@ -501,6 +503,8 @@ def profile_gradient_steps(arguments: argparse.Namespace, device: th.device) -> 
         synchronize(device)
         wall_ms = (time.perf_counter() - start) / arguments.profile_steps * 1000
     events = list(profiler.key_averages())
+    # Every aten op the profiler saw, nested calls included, per gradient step: what a compiler removes or fuses.
+    aten_calls = sum(event.count for event in events if event.key.startswith("aten::")) / arguments.profile_steps
     total = sum(event.self_cpu_time_total for event in events)
     top = sorted(events, key=lambda event: event.self_cpu_time_total, reverse=True)[: arguments.profile_top]
     rows = [
@@ -513,7 +517,7 @@ def profile_gradient_steps(arguments: argparse.Namespace, device: th.device) -> 
         }
         for event in top
     ]
-    return rows, wall_ms
+    return rows, wall_ms, aten_calls
 
 
 def profile_table(rows: list[dict[str, Any]]) -> str:
@@ -544,13 +548,15 @@ def parse_arguments() -> argparse.Namespace:
     parser.add_argument("--out", type=Path, help="folder for bench_step.md and bench_step.json (profile_step.*)")
     parser.add_argument("--profile", action="store_true", help="only profile gradient steps of one learner")
     parser.add_argument("--profile-task", help="default: the first of --tasks")
-    parser.add_argument("--profile-learner", default="hmp_nkcd", choices=list(LEARNERS))
+    parser.add_argument("--profile-learner", default="hmp_nkcd", help="a learner key, e.g. hmp_nkcd or hmp_nkcd+compile:true")
     parser.add_argument("--profile-steps", type=int, default=6)
     parser.add_argument("--profile-top", type=int, default=15)
     arguments = parser.parse_args()
     try:
         for variant in arguments.hmp_variants:
             parse_variant(variant)
+        if split_learner(arguments.profile_learner)[0] not in LEARNERS:
+            parser.error(f"--profile-learner {arguments.profile_learner!r}: start with one of {list(LEARNERS)}.")
     except ValueError as error:
         parser.error(str(error))
     hmp_presets = [learner for learner in arguments.learners if learner in PRESETS]
@@ -584,15 +590,22 @@ def main() -> None:
     print(describe(start_description), flush=True)
 
     if arguments.profile:
-        rows, wall_ms = profile_gradient_steps(arguments, device)
+        rows, wall_ms, aten_calls = profile_gradient_steps(arguments, device)
         task = arguments.profile_task or arguments.tasks[0]
         header = (
-            f"torch.profiler, {LEARNERS[arguments.profile_learner]} on {task}: {arguments.profile_steps} gradient steps, "
-            f"{wall_ms:.1f} ms per step under the profiler; top {len(rows)} ops by self CPU time"
+            f"torch.profiler, {learner_label(arguments.profile_learner)} on {task}: {arguments.profile_steps} gradient "
+            f"steps, {wall_ms:.1f} ms per step under the profiler, {aten_calls:.0f} aten op calls per step (nested calls "
+            f"included); top {len(rows)} ops by self CPU time"
         )
         markdown = f"{describe(start_description)}\n\n{header}\n\n{profile_table(rows)}"
         print(f"\n{header}\n\n{profile_table(rows)}")
-        content = {"device": start_description, "arguments": vars(arguments), "wall_ms_per_step": wall_ms, "top": rows}
+        content = {
+            "device": start_description,
+            "arguments": vars(arguments),
+            "wall_ms_per_step": wall_ms,
+            "aten_calls_per_step": aten_calls,
+            "top": rows,
+        }
         write_outputs(arguments.out, "profile_step", markdown, content)
         return
 

@@ -10,7 +10,7 @@ import math
 import torch as th
 from torch.nn import functional as F
 
-from sb3_hmp.common.utils import inverse_softplus
+from sb3_hmp.common.utils import LOG_OF_EMPTY_SUM, inverse_softplus
 
 # Acme keeps every dual variable as softplus(log_dual) + 1e-8, with log_dual clipped at -18, so no dual can collapse to 0.
 MIN_LOG_DUAL = -18.0
@@ -144,14 +144,15 @@ def _log_sum_of_others(log_terms: th.Tensor) -> th.Tensor:
     axis is slow on CPU). Runs without gradient: it only ever sees target values.
 
     :param log_terms: Shape [M, ...].
-    :return: Shape [M, ...]; -inf when M == 1.
+    :return: Shape [M, ...]; ``LOG_OF_EMPTY_SUM`` when M == 1.
     """
     with th.no_grad():
         n_terms = log_terms.shape[0]
-        before = [th.full_like(log_terms[0], -th.inf)]
+        empty = th.full_like(log_terms[0], LOG_OF_EMPTY_SUM)
+        before = [empty]
         for i in range(1, n_terms):
             before.append(th.logaddexp(before[-1], log_terms[i - 1]))
-        after = [th.full_like(log_terms[0], -th.inf)]
+        after = [empty]
         for i in range(n_terms - 2, -1, -1):
             after.append(th.logaddexp(after[-1], log_terms[i + 1]))
         return th.logaddexp(th.stack(before), th.stack(after[::-1]))

@@ -99,6 +99,23 @@ def check_finite_tensor(
     )
 
 
+def all_finite(*values: th.Tensor) -> th.Tensor:
+    """
+    :param values: Tensors of any shapes.
+    :return: One boolean tensor, True when every element of every value is finite; no host sync, so a step reads one
+        flag for all its guards.
+    """
+    return th.stack([th.isfinite(value).all() for value in values]).all()
+
+
+def duals_are_valid(duals: MPODuals) -> th.Tensor:
+    """:return: One boolean tensor, True when eta, the penalty temperature and every lambda_p are finite and positive."""
+    every_value = th.cat(
+        [duals.temperature().reshape(-1), duals.penalty_temperature().reshape(-1), duals.multipliers().reshape(-1)]
+    ).detach()
+    return (th.isfinite(every_value) & (every_value > 0)).all()
+
+
 def check_duals(duals: MPODuals, constraint_names: Sequence[str], gradient_step: int) -> None:
     """
     Check that eta, the penalty temperature and every lambda_p are finite and positive.
@@ -109,23 +126,17 @@ def check_duals(duals: MPODuals, constraint_names: Sequence[str], gradient_step:
     :raises NonFiniteValueError: Naming every dual that is non-finite or not positive.
     """
     with th.no_grad():
-        temperatures = th.cat([duals.temperature().reshape(-1), duals.penalty_temperature().reshape(-1)])
-        multipliers = duals.multipliers()
-        every_value = th.cat([temperatures, multipliers.reshape(-1)])
-        # One check of every dual in the common case; with a KL per action dimension there are P x D of them, and a
-        # check per dual cost more than the dual loss itself.
-        if bool((th.isfinite(every_value) & (every_value > 0)).all()):
+        if bool(duals_are_valid(duals)):
             return
-        values = {"temperature": temperatures[:1], "penalty temperature": temperatures[1:]}
-        values.update(zip((f"lambda[{name}]" for name in constraint_names), multipliers.unbind(), strict=True))
+        values = {"temperature": duals.temperature(), "penalty temperature": duals.penalty_temperature()}
+        values.update(zip((f"lambda[{name}]" for name in constraint_names), duals.multipliers().unbind(), strict=True))
         bad = [
             f"{name}={float(value.reshape(-1)[0])}"
             for name, value in values.items()
             if not bool((th.isfinite(value) & (value > 0)).all())
         ]
-    if bad:
-        raise NonFiniteValueError(
-            f"HMP: dual variable(s) {', '.join(bad)} at gradient step {gradient_step} are not finite and positive; "
-            "(their log-parameterization keeps them >= softplus(-18) + 1e-8, so they were set or loaded from outside). "
-            "Reload the last checkpoint or pass finite initial_temperature / initial_selector_multiplier."
-        )
+    raise NonFiniteValueError(
+        f"HMP: dual variable(s) {', '.join(bad)} at gradient step {gradient_step} are not finite and positive; "
+        "(their log-parameterization keeps them >= softplus(-18) + 1e-8, so they were set or loaded from outside). "
+        "Reload the last checkpoint or pass finite initial_temperature / initial_selector_multiplier."
+    )

@@ -13,6 +13,8 @@ the expected score of every parameter is zero (``scripts/score_drift.py`` measur
 import numpy as np
 import torch as th
 
+from sb3_hmp.common.utils import LOG_OF_EMPTY_SUM
+
 DEFAULT_BALL_RADIUS = 0.1
 # Per-dimension floor of the log-density of bounded families, outside their support (outside every ball of a discrete
 # component, outside [-1, 1] for all of them): eq. (9) gives exactly 0 there. A constant, so it gives no gradient.
@@ -75,7 +77,8 @@ def gather_bins(bin_log_probs: th.Tensor, indices: th.Tensor) -> th.Tensor:
     gathered = folded_table.squeeze(-2).gather(-1, folded_indices)
     unfolded = gathered.unflatten(-1, [indices.shape[dim] for dim in varying])
     # Back to the order of ``indices``: position i of ``unfolded`` holds dimension (kept + varying)[i].
-    return unfolded.permute(*th.tensor(kept + varying).argsort().tolist())
+    order = kept + varying
+    return unfolded.permute(*sorted(range(len(order)), key=order.__getitem__))
 
 
 def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th.Tensor, radius: float) -> th.Tensor:
@@ -104,9 +107,10 @@ def log_pseudo_density(bin_log_probs: th.Tensor, actions: th.Tensor, centres: th
     in_balls = ((actions.unsqueeze(-1) - centres).abs() <= radius) & inside_box.unsqueeze(-1)
     in_any_ball = in_balls.any(-1)
     scores = bin_log_probs - log_lengths
-    # Bins whose ball misses the action are -inf, so that none adds to an improbable bin's score; an action in no ball
-    # gets zeros instead, so that its (discarded) logsumexp and the gradient through it stay finite.
-    masked = th.where(in_balls, scores, th.full_like(scores, -th.inf))
+    # Bins whose ball misses the action add nothing (LOG_OF_EMPTY_SUM, not -inf: see its comment), however improbable
+    # the bin that holds it; an action in no ball gets zeros instead, so that its (discarded) logsumexp and the
+    # gradient through it stay finite.
+    masked = th.where(in_balls, scores, th.full_like(scores, LOG_OF_EMPTY_SUM))
     masked = th.where(in_any_ball.unsqueeze(-1), masked, th.zeros_like(masked))
     log_density = th.logsumexp(masked, dim=-1)
     # The floor replaces only actions outside every ball: inside one, however improbable, the score keeps its gradient.

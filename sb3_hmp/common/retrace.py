@@ -25,22 +25,26 @@ def retrace_targets(
     :param rewards: r_t (already squashed over n env steps), shape [B, T].
     :param discounts: gamma_t = gamma^n of each transition, shape [B, T].
     :param terminations: 1 where s'_t is terminal (not a truncation), shape [B, T].
-    :param continues: 1 where transition t+1 follows t in the same episode and window, shape [B, T] (last column 0).
+    :param continues: 1 where transition t+1 follows t in the same episode and window and its trace is not cut, shape
+        [B, T] (last column 0). A 0 cuts the trace: c_{t+1} = 0.
     :param next_state_values: V(s'_t), shape [B, T].
     :param next_target_q_values: Q'(s_{t+1}, a_{t+1}) at column t, shape [B, T] (ignored where ``continues`` is 0).
-    :param next_log_ratios: log pi'(a_{t+1}|s_{t+1}) - log mu(a_{t+1}|s_{t+1}) at column t, shape [B, T].
+    :param next_log_ratios: log pi'(a_{t+1}|s_{t+1}) - log mu(a_{t+1}|s_{t+1}) at column t, shape [B, T] (ignored,
+        and may be -inf or NaN, where ``continues`` is 0).
     :param retrace_lambda: lambda in [0, 1].
     :return: Targets G_t, shape [B, T], without gradient.
     """
     with th.no_grad():
-        traces = retrace_lambda * next_log_ratios.clamp(max=0.0).exp()
-        not_terminal = 1.0 - terminations
-        targets = th.zeros_like(rewards)
-        following = th.zeros_like(rewards[:, 0])
-        for t in reversed(range(rewards.shape[1])):
-            correction = continues[:, t] * traces[:, t] * (following - next_target_q_values[:, t])
-            # Where continues is 0, `following` may hold garbage from another episode: zero it out exactly.
-            correction = th.where(continues[:, t] > 0, correction, th.zeros_like(correction))
-            targets[:, t] = rewards[:, t] + discounts[:, t] * not_terminal[:, t] * (next_state_values[:, t] + correction)
-            following = targets[:, t]
-        return targets
+        followed = continues > 0
+        # Where a window is cut (continues 0), the next column's ratio and Q' may be anything (-inf for a missing
+        # behaviour density, garbage from another episode): they are selected away before any arithmetic, so that no
+        # inf - inf or 0 * inf reaches a compiled kernel, whose handling of them differs from eager's.
+        log_ratios = th.where(followed, next_log_ratios, th.zeros_like(next_log_ratios)).clamp(max=0.0)
+        traces = th.where(followed, retrace_lambda * log_ratios.exp(), th.zeros_like(log_ratios))
+        next_q = th.where(followed, next_target_q_values, th.zeros_like(next_target_q_values))
+        bootstrap = discounts * (1.0 - terminations)
+        columns = [rewards[:, -1] + bootstrap[:, -1] * next_state_values[:, -1]]
+        for t in reversed(range(rewards.shape[1] - 1)):
+            correction = traces[:, t] * (columns[-1] - next_q[:, t])
+            columns.append(rewards[:, t] + bootstrap[:, t] * (next_state_values[:, t] + correction))
+        return th.stack(columns[::-1], dim=1)

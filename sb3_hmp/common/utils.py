@@ -2,6 +2,11 @@
 
 import math
 
+# The log of an empty sum of densities, in place of -inf. Finite because logaddexp(-inf, -inf) and logsumexp over
+# -inf alone are NaN in compiled kernels (inf - inf), and every log-density of this package is above -1e29, so that
+# logaddexp(LOG_OF_EMPTY_SUM, x) == x and exp(LOG_OF_EMPTY_SUM - x) == 0 exactly, in float32 and float64.
+LOG_OF_EMPTY_SUM = -1e30
+
 
 def inverse_softplus(value: float) -> float:
     """

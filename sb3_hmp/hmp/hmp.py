@@ -33,9 +33,10 @@ from sb3_hmp.common.mpo_losses import (
     temperature_dual_loss,
     weighted_log_likelihood_loss,
 )
-from sb3_hmp.common.numerical_guards import check_duals, check_finite_tensor
+from sb3_hmp.common.numerical_guards import all_finite, check_duals, check_finite_tensor, duals_are_valid
 from sb3_hmp.common.retrace import retrace_targets
 from sb3_hmp.hmp.argument_checks import check_hmp_arguments, check_sb3_arguments, check_spaces
+from sb3_hmp.hmp.compiled_losses import StepLosses
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
 from sb3_hmp.hmp.critic import ActionSetCritic, mean_over_critics
 from sb3_hmp.hmp.policies import CnnPolicy, HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy, MultiInputPolicy
@@ -120,6 +121,9 @@ class HMP(OffPolicyAlgorithm):
     :param verbose: Verbosity level: 0 none, 1 training information, 2 debug.
     :param seed: Seed of the pseudo random generators (also draws ``"random:K"`` components).
     :param device: Device (cpu, cuda, ...).
+    :param compile: Compile the loss computation of the gradient step, forward and backward, with ``torch.compile``
+        (inductor): False. Where it cannot compile (no C++ compiler for CPU kernels, an unsupported operation), one
+        warning says so and training goes on eagerly. Measured in docs/performance.md ("Compiled gradient step").
     :param _init_setup_model: Whether or not to build the network at the creation of the instance.
     """
 
@@ -172,10 +176,12 @@ class HMP(OffPolicyAlgorithm):
         verbose: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
+        compile: bool = False,
         _init_setup_model: bool = True,
     ) -> None:
         check_hmp_arguments(
             action_noise=action_noise,
+            compile=compile,
             tau=tau,
             batch_size=batch_size,
             sequence_length=sequence_length,
@@ -255,6 +261,7 @@ class HMP(OffPolicyAlgorithm):
         self.initial_selector_multiplier = float(initial_selector_multiplier)
         self.dual_learning_rate = float(dual_learning_rate)
         self.max_grad_norm = float(max_grad_norm)
+        self.compile = compile
         self._rollout_selection_counts: np.ndarray | None = None
 
         if _init_setup_model:
@@ -291,6 +298,7 @@ class HMP(OffPolicyAlgorithm):
         self.duals = MPODuals(self.initial_temperature, self.initial_temperature, initial_multipliers).to(self.device)
         self.dual_optimizer = th.optim.Adam(self.duals.parameters(), lr=self.dual_learning_rate)
         self._rollout_selection_counts = np.zeros(self.actor.n_components)
+        self._losses_of_step = StepLosses(self._step_losses, self.compile)
         components = self.actor.component_names()
         self._log_keys = {
             "lambda": [f"train/lambda/{name}" for name in self.constraint_names],
@@ -439,19 +447,20 @@ class HMP(OffPolicyAlgorithm):
         """
         batch, length = sequences.mask.shape
         behaviour = sequences.behaviour_log_probs
-        # An unrecorded behaviour density (NaN) cuts the trace: c = 0.
-        log_ratios = th.where(
-            th.isnan(behaviour), th.full_like(behaviour, -th.inf), target_log_probs.view(batch, length) - behaviour
-        )
+        # An unrecorded behaviour density (NaN) cuts the trace, c = 0: a 0 in ``continues`` at the column before it.
+        recorded = ~th.isnan(behaviour)
+        log_ratios = th.where(recorded, target_log_probs.view(batch, length) - behaviour, th.zeros_like(behaviour))
         next_target_q = th.zeros_like(behaviour)
         next_target_q[:, :-1] = target_q.view(batch, length)[:, 1:]
-        next_log_ratios = th.full_like(log_ratios, -th.inf)
+        next_log_ratios = th.zeros_like(log_ratios)
         next_log_ratios[:, :-1] = log_ratios[:, 1:]
+        traced = sequences.continues.clone()
+        traced[:, :-1] *= recorded[:, 1:]
         return retrace_targets(
             sequences.rewards,
             sequences.discounts,
             sequences.terminations,
-            sequences.continues,
+            traced,
             sampled_q.mean(0).view(batch, length),
             next_target_q,
             next_log_ratios,
@@ -481,7 +490,15 @@ class HMP(OffPolicyAlgorithm):
             )
         return weights, temperature_loss
 
-    def _gradient_step(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
+    def _step_losses(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
+        """
+        Every loss of one gradient step, and what the guards and the log read, with no host sync and no
+        data-dependent branch: the part of the step that ``compile=True`` compiles (forward and backward).
+
+        :return: ``"total_loss"`` (the sum whose backward gives every network and dual its own gradient: the policy's
+            losses use the target critic only), the four losses, the inputs the guards name on failure, and the
+            per-step statistics of ``_record_statistics``.
+        """
         batch, length = sequences.mask.shape
         mask = sequences.mask.reshape(batch * length)
 
@@ -504,16 +521,8 @@ class HMP(OffPolicyAlgorithm):
         every_q = th.cat(self.critic(observations, actions.clamp(-1.0, 1.0)), dim=-1).T  # [n_critics, B*T]
         critic_loss = masked_mean((every_q - targets) ** 2, mask).sum()
         q_values = mean_over_critics(every_q)
-        check_finite_tensor("critic loss", critic_loss, self._n_updates, {"Q(s, a)": q_values, "Retrace targets": targets})
-        self.critic.optimizer.zero_grad()
-        critic_loss.backward()
-        critic_grad_norm = th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
-        check_finite_tensor("critic gradient norm", critic_grad_norm, self._n_updates)
-        # The critic steps with the others below, once every loss has passed its checks: the policy's losses use the
-        # target critic only, so the order does not change the maths, and an error leaves every parameter as it was.
 
         # E-step (eqs. 2-5): sample weights and the temperature dual.
-        check_duals(self.duals, self.multiplier_names, self._n_updates)
         weights, temperature_loss = self.e_step(sampled_q, sampled_actions, mask)
 
         # M-step (eq. 8): weighted maximum likelihood with one decoupled KL trust region per parameter group.
@@ -539,30 +548,28 @@ class HMP(OffPolicyAlgorithm):
         multipliers = self.duals.multipliers()
         kl_loss, multiplier_loss = kl_trust_region_losses(mean_kl, multipliers, self.constraint_epsilons)
         policy_loss = log_likelihood_losses.sum() + kl_loss
-        policy_inputs = {"log-likelihood": log_likelihood_losses, "KL": mean_kl, "E-step weights": weights}
-        check_finite_tensor("policy loss", policy_loss, self._n_updates, policy_inputs)
-        check_finite_tensor("temperature loss", temperature_loss, self._n_updates, {"Q(s', a_j)": sampled_q})
-        check_finite_tensor("multiplier loss", multiplier_loss, self._n_updates, {"KL": mean_kl})
+        temperature_loss = temperature_loss.sum()
 
-        self.actor.optimizer.zero_grad()
-        self.dual_optimizer.zero_grad()
-        (policy_loss + temperature_loss.sum() + multiplier_loss).backward()
-        actor_grad_norm = th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-        check_finite_tensor("policy gradient norm", actor_grad_norm, self._n_updates)
-        check_finite_tensor("dual gradient", self.duals.gradient(), self._n_updates)
-        self.critic.optimizer.step()
-        self.actor.optimizer.step()
-        self.dual_optimizer.step()
-        self.duals.project_()
-
-        masked_q = q_values.detach()[mask > 0]
+        q_detached = q_values.detach()
+        in_batch = mask > 0
         return {
+            "total_loss": critic_loss + policy_loss + temperature_loss + multiplier_loss,
             "critic_loss": critic_loss.detach(),
-            "policy_loss": log_likelihood_losses.detach().sum(),
-            "temperature": self.duals.temperature().detach().squeeze(),
-            "q_mean": masked_q.mean(),
-            "q_min": masked_q.min(),
-            "q_max": masked_q.max(),
+            "policy_loss": policy_loss.detach(),
+            "temperature_loss": temperature_loss.detach(),
+            "multiplier_loss": multiplier_loss.detach(),
+            # What a failed guard names (``_raise_at_first_non_finite``).
+            "q_values": q_detached,
+            "retrace_targets": targets,
+            "log_likelihood_losses": log_likelihood_losses.detach(),
+            "mean_kl": mean_kl.detach(),
+            "weights": weights,
+            "sampled_q": sampled_q,
+            # Statistics; padding is replaced by a value of the batch, not dropped, so every shape stays fixed.
+            "log_likelihood": log_likelihood_losses.detach().sum(),
+            "q_mean": masked_mean(q_detached, mask),
+            "q_min": th.where(in_batch, q_detached, q_detached.max()).min(),
+            "q_max": th.where(in_batch, q_detached, q_detached.min()).max(),
             "multipliers": multipliers.detach(),
             "kl_relative": mean_kl.detach() / self.constraint_epsilons,
             "selector_activation": masked_mean(online_next.selector_log_probs.detach().exp().T, mask),
@@ -573,12 +580,69 @@ class HMP(OffPolicyAlgorithm):
                 mask,
             ),
             "spread": self.actor.spreads(online_next),
-            # Before the clip: how far over max_grad_norm each step would have gone, and how often the clip bound.
-            "critic_grad_norm": critic_grad_norm.detach(),
-            "actor_grad_norm": actor_grad_norm.detach(),
-            "critic_grad_clipped": (critic_grad_norm > self.max_grad_norm).to(critic_grad_norm.dtype),
-            "actor_grad_clipped": (actor_grad_norm > self.max_grad_norm).to(actor_grad_norm.dtype),
         }
+
+    def _gradient_step(self, sequences: RetraceSequenceSamples) -> dict[str, th.Tensor]:
+        losses = self._losses_of_step(sequences)
+        for optimizer in (self.critic.optimizer, self.actor.optimizer, self.dual_optimizer):
+            optimizer.zero_grad()
+        losses["total_loss"].backward()
+        critic_grad_norm = th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        actor_grad_norm = th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        # One host sync for every guard: the details are worked out only when it fails. No optimizer has stepped, so
+        # an error leaves every parameter as it was.
+        guarded = [losses[key] for key in ("critic_loss", "policy_loss", "temperature_loss", "multiplier_loss")]
+        if not bool(
+            all_finite(*guarded, critic_grad_norm, actor_grad_norm, self.duals.gradient()) & duals_are_valid(self.duals)
+        ):
+            self._raise_at_first_non_finite(losses, critic_grad_norm, actor_grad_norm)
+        self.critic.optimizer.step()
+        self.actor.optimizer.step()
+        self.dual_optimizer.step()
+        self.duals.project_()
+
+        statistics = {key: losses[key] for key in self._STATISTICS}
+        statistics["policy_loss"] = statistics.pop("log_likelihood")
+        statistics["temperature"] = self.duals.temperature().detach().squeeze()
+        # Before the clip: how far over max_grad_norm each step would have gone, and how often the clip bound.
+        statistics["critic_grad_norm"] = critic_grad_norm.detach()
+        statistics["actor_grad_norm"] = actor_grad_norm.detach()
+        statistics["critic_grad_clipped"] = (critic_grad_norm > self.max_grad_norm).to(critic_grad_norm.dtype)
+        statistics["actor_grad_clipped"] = (actor_grad_norm > self.max_grad_norm).to(actor_grad_norm.dtype)
+        return statistics
+
+    _STATISTICS = (
+        "critic_loss",
+        "log_likelihood",
+        "q_mean",
+        "q_min",
+        "q_max",
+        "multipliers",
+        "kl_relative",
+        "selector_activation",
+        "estep_share",
+        "spread",
+    )
+
+    def _raise_at_first_non_finite(
+        self, losses: dict[str, th.Tensor], critic_grad_norm: th.Tensor, actor_grad_norm: th.Tensor
+    ) -> None:
+        """Name the first guard of the step that fails, in the order the values are formed."""
+        step = self._n_updates
+        retrace_inputs = {"Q(s, a)": losses["q_values"], "Retrace targets": losses["retrace_targets"]}
+        check_finite_tensor("critic loss", losses["critic_loss"], step, retrace_inputs)
+        check_finite_tensor("critic gradient norm", critic_grad_norm, step)
+        check_duals(self.duals, self.multiplier_names, step)
+        policy_inputs = {
+            "log-likelihood": losses["log_likelihood_losses"],
+            "KL": losses["mean_kl"],
+            "E-step weights": losses["weights"],
+        }
+        check_finite_tensor("policy loss", losses["policy_loss"], step, policy_inputs)
+        check_finite_tensor("temperature loss", losses["temperature_loss"], step, {"Q(s', a_j)": losses["sampled_q"]})
+        check_finite_tensor("multiplier loss", losses["multiplier_loss"], step, {"KL": losses["mean_kl"]})
+        check_finite_tensor("policy gradient norm", actor_grad_norm, step)
+        check_finite_tensor("dual gradient", self.duals.gradient(), step)
 
     def _record_statistics(self, statistics: dict[str, list[th.Tensor]]) -> None:
         if not statistics:
@@ -668,6 +732,7 @@ class HMP(OffPolicyAlgorithm):
             "dual_optimizer",
             "constraint_epsilons",
             "_log_keys",
+            "_losses_of_step",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

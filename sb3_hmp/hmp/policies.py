@@ -227,7 +227,6 @@ class MixtureActor(nn.Module):
     """
 
     optimizer: th.optim.Optimizer
-    trainable_components: th.Tensor
     group_networks: nn.ModuleList
 
     def __init__(
@@ -262,7 +261,22 @@ class MixtureActor(nn.Module):
             self.group_sizes.append(len(members))
             self.group_networks.append(ComponentGroupNetwork(features_dim, specs, family))
         trainable = [not spec["distractor"] for spec in self.component_specs]
-        self.register_buffer("trainable_components", th.tensor(trainable), persistent=False)
+        # Per group, which rows of its stacked decoupled variants are trained (distractors are not), and the component
+        # of each: fixed index tensors, so that no boolean mask gives the M-step a data-dependent shape.
+        self._decoupled_rows: list[str | None] = []
+        offset = 0
+        for group, (family, size) in enumerate(zip(self.families, self.group_sizes, strict=True)):
+            variant_trainable = trainable[offset : offset + size] * len(family.parameter_names)
+            components = list(range(offset, offset + size)) * len(family.parameter_names)
+            rows = [row for row, keep in enumerate(variant_trainable) if keep]
+            component_of_row = th.tensor([components[row] for row in rows], dtype=th.long)
+            self.register_buffer(f"_decoupled_components_{group}", component_of_row, persistent=False)
+            if len(rows) == len(variant_trainable):
+                self._decoupled_rows.append(None)
+            else:
+                self.register_buffer(f"_decoupled_rows_{group}", th.tensor(rows, dtype=th.long), persistent=False)
+                self._decoupled_rows.append(f"_decoupled_rows_{group}")
+            offset += size
 
         self.selector = selector
         self.selector_net: nn.Module
@@ -376,26 +390,27 @@ class MixtureActor(nn.Module):
         :param actions: Shape [N, B, D].
         """
         target_log_probs, log_probs, kls, indices = [], [], [], []
-        offset = 0
-        for family, size, online_params, target_params in zip(
-            self.families, self.group_sizes, online.group_params, target.group_params, strict=True
+        for group, (family, size, online_params, target_params) in enumerate(
+            zip(self.families, self.group_sizes, online.group_params, target.group_params, strict=True)
         ):
-            n_variants = len(family.parameter_names)
-            rows = self.trainable_components[offset : offset + size].repeat(n_variants)
             # The target and every decoupled variant of the group, stacked along the component axis: one log-prob call.
             variants = [with_online_parameter(target_params, online_params, name) for name in family.parameter_names]
             stacked = {key: th.cat([target_params[key]] + [variant[key] for variant in variants]) for key in target_params}
             group_log_probs = family.log_prob(stacked, actions)
             target_log_probs.append(group_log_probs[:size].detach())
-            log_probs.append(group_log_probs[size:][rows])
             # One KL call per variant, in the stacking order: a family can use what its variant shares with the target
             # (the Kumaraswamy's b variant has a closed form).
-            variant_kls = [
-                family.decoupled_kl_divergence(target_params, online_params, name) for name in family.parameter_names
-            ]
-            kls.append(th.cat(variant_kls)[rows])
-            indices.append(th.arange(offset, offset + size, device=rows.device).repeat(n_variants)[rows])
-            offset += size
+            variant_kls = th.cat(
+                [family.decoupled_kl_divergence(target_params, online_params, name) for name in family.parameter_names]
+            )
+            variant_log_probs = group_log_probs[size:]
+            rows_name = self._decoupled_rows[group]
+            if rows_name is not None:
+                rows = getattr(self, rows_name)
+                variant_log_probs, variant_kls = variant_log_probs.index_select(0, rows), variant_kls.index_select(0, rows)
+            log_probs.append(variant_log_probs)
+            kls.append(variant_kls)
+            indices.append(getattr(self, f"_decoupled_components_{group}"))
         return DecoupledTerms(th.cat(target_log_probs), th.cat(log_probs), th.cat(kls), th.cat(indices))
 
     SPREAD_PARAMETERS = ("std", "a", "b")

@@ -463,3 +463,24 @@ def test_kumaraswamy_decoupled_kl_is_zero_without_a_move_and_keeps_the_general_k
             rtol=1e-4,
             atol=1e-7,
         )
+
+
+def test_kumaraswamy_log_prob_and_kl_keep_their_precision_when_compiled():
+    # Inductor's CPU kernels (torch 2.13) form expm1(z) as exp(z) - 1, which is 0 in float32 for |z| < 6e-8: next to
+    # the upper edge, log(1 - x^a) became -inf and the log-density NaN. Against float64 formulas written out here.
+    family = KumaraswamyFamily(1)
+    a, b = th.tensor([[[2.0], [0.3]]]), th.tensor([[[0.5], [4.0]]])  # [G=1, B=2, D=1]
+    distances = th.tensor([2.0**-24, 2.0**-20, 1e-3, 0.5, 1.5])
+    actions = (1.0 - distances).view(5, 1, 1).expand(5, 2, 1).contiguous()
+    compiled = th.compile(family.log_prob, dynamic=False)({"a": a, "b": b}, actions)[0]  # [N, B]
+    log_x = th.log1p(-distances.double() / 2.0).view(5, 1)
+    a64, b64 = a.double().view(1, 2), b.double().view(1, 2)
+    expected = (a64 * b64).log() + (a64 - 1) * log_x + (b64 - 1) * th.log(-th.expm1(a64 * log_x)) - math.log(2.0)
+    np.testing.assert_allclose(compiled.numpy(), expected.numpy(), rtol=1e-5)
+
+    target, online = {"a": a, "b": b}, {"a": a * 1.001, "b": b * 0.999}
+    for name in family.parameter_names:
+        eager = family.decoupled_kl_divergence(target, online, name)
+        compiled_kl = th.compile(family.decoupled_kl_divergence, dynamic=False)(target, online, name)
+        assert th.isfinite(compiled_kl).all() and (eager > 0).all()
+        np.testing.assert_allclose(compiled_kl.numpy(), eager.numpy(), rtol=1e-4)

@@ -154,3 +154,21 @@ def test_duals_stay_positive_and_finite():
     duals.project_()
     assert (duals.multipliers() > 0).all()
     assert duals.multipliers().min().item() >= math.log1p(math.exp(-18.0))
+
+
+@pytest.mark.parametrize("n_components", [1, 3])
+@pytest.mark.parametrize("compiled", [False, True])
+def test_decoupled_mixture_log_probs_is_finite_and_exact_for_any_number_of_components(n_components, compiled):
+    # With one component the others' sum is empty: -inf in eager maths, NaN once compiled (logaddexp(-inf, -inf)).
+    generator = th.Generator().manual_seed(0)
+    selector = th.randn(5, n_components, generator=generator).log_softmax(-1)
+    components = th.randn(n_components, 4, 5, generator=generator) * 3.0
+    decoupled = th.randn(2, 4, 5, generator=generator) * 3.0
+    index = th.tensor([0, n_components - 1])
+    function = th.compile(decoupled_mixture_log_probs, dynamic=False) if compiled else decoupled_mixture_log_probs
+    result = function(selector, components, decoupled, index)
+    terms = (selector.T.unsqueeze(1) + components).double()  # [M, N, B]
+    for row, component in enumerate(index.tolist()):
+        mixed = terms.clone()
+        mixed[component] = selector.T[component].unsqueeze(0).double() + decoupled[row].double()
+        np.testing.assert_allclose(result[row].numpy(), th.logsumexp(mixed, 0).numpy(), rtol=1e-6, atol=1e-5)

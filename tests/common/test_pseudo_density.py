@@ -196,3 +196,15 @@ def test_summed_pseudo_density_of_a_batch_is_the_term_by_term_sum_over_dimension
     (reference_gradient,) = th.autograd.grad((reference * upstream.double()).sum(), reference_logits)
     th.testing.assert_close(value.double(), reference, rtol=1e-5, atol=1e-4)
     th.testing.assert_close(gradient.double(), reference_gradient, rtol=1e-5, atol=1e-5)
+
+
+def test_overlapping_balls_score_the_same_when_compiled():
+    # The bins whose ball misses the action are masked by a finite sentinel rather than -inf, whose arithmetic
+    # compiled kernels turn into NaN. Against eq. (9) term by term, on actions in two balls, in one and in none.
+    n_bins = 21
+    logits = th.zeros(n_bins)
+    logits[[10, 11]] = -40.0
+    actions = th.tensor([0.03, 0.05, 0.97, 1.0, -0.47])
+    compiled = th.compile(log_pseudo_density, dynamic=False)(logits.log_softmax(-1), actions, bin_centres(n_bins), 0.1)
+    for action, value in zip(actions.tolist(), compiled.tolist(), strict=True):
+        assert value == pytest.approx(_reference_log_pseudo_density(logits, action, n_bins, 0.1).item(), rel=1e-6)

@@ -99,3 +99,47 @@ def test_on_policy_lambda_one_sums_the_discounted_rewards():
         rewards, th.full((1, 3), 0.5), th.zeros(1, 3), th.tensor([[1.0, 1.0, 0.0]]), values, q_next, th.zeros(1, 3), 1.0
     )
     assert targets[0, 0].item() == pytest.approx(1 + 0.5 * 2 + 0.25 * 3 + 0.125 * 6)
+
+
+def plain_retrace(rewards, discounts, terminations, continues, values, next_q, next_log_ratios, retrace_lambda):
+    """Eq. (10) one window and one step at a time, reading the next column only where the window continues."""
+    batch, length = rewards.shape
+    targets = np.zeros((batch, length))
+    for b in range(batch):
+        following = 0.0
+        for t in reversed(range(length)):
+            bootstrap = values[b, t]
+            if continues[b, t] > 0:
+                trace = retrace_lambda * min(1.0, np.exp(next_log_ratios[b, t]))
+                bootstrap += trace * (following - next_q[b, t])
+            targets[b, t] = rewards[b, t] + discounts[b, t] * (1.0 - terminations[b, t]) * bootstrap
+            following = targets[b, t]
+    return targets
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_trace_cut_at_any_position_ignores_whatever_its_next_column_holds(compiled):
+    # One window per cut position; at a cut the next ratio and Q' hold -inf, inf or NaN, as a missing behaviour
+    # density or another episode leaves them. Compiled kernels turn any arithmetic on them into NaN.
+    rng = np.random.default_rng(0)
+    length = 6
+    batch = length
+    continues = np.ones((batch, length))
+    continues[:, -1] = 0.0
+    for b in range(batch - 1):
+        continues[b, b] = 0.0  # window b is cut after step b; the last window only at its end
+    garbage = np.array([-np.inf, np.inf, np.nan])
+    next_log_ratios = rng.normal(0.0, 1.0, (batch, length))
+    next_q = rng.normal(0.0, 3.0, (batch, length))
+    cut = continues == 0
+    next_log_ratios[cut] = garbage[rng.integers(0, 3, cut.sum())]
+    next_q[cut] = garbage[rng.integers(0, 3, cut.sum())]
+    rewards, values = rng.normal(size=(batch, length)), rng.normal(size=(batch, length))
+    discounts = np.full((batch, length), 0.97)
+    terminations = (rng.random((batch, length)) < 0.1).astype(float)
+    arrays = (rewards, discounts, terminations, continues, values, next_q, next_log_ratios)
+    function = th.compile(retrace_targets, dynamic=False) if compiled else retrace_targets
+    targets = function(*(th.tensor(a, dtype=th.float32) for a in arrays), LAMBDA).numpy()
+    expected = plain_retrace(*(np.where(cut, 0.0, a) if a is next_q or a is next_log_ratios else a for a in arrays), LAMBDA)
+    assert np.isfinite(targets).all()
+    np.testing.assert_allclose(targets, expected, rtol=1e-5, atol=1e-5)

@@ -84,7 +84,8 @@ def test_table_has_a_row_per_learner_and_ratios_are_the_printed_times_divided(ti
         [TASK, "1", "SB3 SAC"],
     ]
     sac_ms = float(rows[-1][3])
-    assert rows[-1][4] == "1.00" and rows[-1][6:] == ["-", "-"]
+    assert rows[-1][4] == "1.00" and rows[-1][6:] == ["-", "-", "-"]
+    assert all(row[8] == "-" for row in rows)  # no learner of this run compiles
     for row in rows:
         ms, ratio, gradient_ms = float(row[3]), float(row[4]), float(row[5])
         assert min(ms, ratio, gradient_ms) > 0
@@ -164,8 +165,9 @@ def test_profile_lists_the_top_ops_by_self_cpu_time_with_their_shares():
         seed=0,
         tiny=True,
     )
-    rows, wall_ms = bench_step.profile_gradient_steps(arguments, th.device("cpu"))
+    rows, wall_ms, aten_calls = bench_step.profile_gradient_steps(arguments, th.device("cpu"))
     assert wall_ms > 0 and len(rows) == 15
+    assert aten_calls >= sum(row["calls"] for row in rows if row["op"].startswith("aten::")) / 2
     times = [row["self_cpu_ms"] for row in rows]
     assert times == sorted(times, reverse=True) and times[-1] >= 0
     assert all(row["calls"] > 0 for row in rows) and 0 < sum(row["share"] for row in rows) <= 1 + 1e-9

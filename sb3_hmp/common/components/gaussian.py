@@ -4,7 +4,7 @@ import math
 from typing import ClassVar
 
 import torch as th
-from torch.distributions import Normal, kl_divergence
+from torch.distributions import Normal
 
 from sb3_hmp.common.components.base import (
     ComponentFamily,
@@ -59,4 +59,8 @@ class GaussianFamily(ComponentFamily):
         return params["mean"].clamp(-1.0, 1.0)
 
     def kl_divergence(self, params_p: DistributionParams, params_q: DistributionParams) -> th.Tensor:
-        return kl_divergence(self._normal(params_p), self._normal(params_q))
+        # torch.distributions.kl_divergence's formula, written out: torch.compile cannot trace its registry lookup
+        # (a builtin min over a generator, torch 2.13), which split the compiled step into a dozen graphs.
+        variance_ratio = (params_p["std"] / params_q["std"]).square()
+        scaled_distance = ((params_p["mean"] - params_q["mean"]) / params_q["std"]).square()
+        return 0.5 * (variance_ratio + scaled_distance - 1.0 - variance_ratio.log())

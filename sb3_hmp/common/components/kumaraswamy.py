@@ -6,7 +6,6 @@ parameters) and returns -inf or NaN log-probs at the edges of the support; it al
 """
 
 import math
-from functools import lru_cache
 from typing import ClassVar
 
 import numpy as np
@@ -33,11 +32,24 @@ _LOG_HALF = -math.log(2.0)
 _EULER_GAMMA = 0.5772156649015329
 
 
+def expm1(z: th.Tensor) -> th.Tensor:
+    """
+    exp(z) - 1 for z <= 0, to full relative precision also in compiled code: inductor's CPU kernels (torch 2.13) form
+    ``th.expm1`` as exp(z) - 1, which returns 0 in float32 for |z| < 6e-8 and so puts -inf and NaN into the
+    Kumaraswamy's log-densities. There 2 tanh(z/2) / (1 - tanh(z/2)) is used instead: the same value, with no
+    cancellation, since tanh keeps its relative precision near 0 and 1 - tanh(z/2) lies in [1, 2] for z <= 0.
+    """
+    if th.compiler.is_compiling():
+        half_tanh = th.tanh(0.5 * z)
+        return 2.0 * half_tanh / (1.0 - half_tanh)
+    return th.expm1(z)
+
+
 def log1mexp(z: th.Tensor) -> th.Tensor:
     """:return: log(1 - exp(z)) for z < 0, accurate at both ends (Maechler's two branches)."""
     # Each branch sees only inputs of its own side, so the branch th.where drops cannot put an inf into the gradient.
     far, near = z.clamp(max=_LOG_HALF), z.clamp(min=_LOG_HALF)
-    return th.where(z < _LOG_HALF, th.log1p(-th.exp(far)), th.log(-th.expm1(near)))
+    return th.where(z < _LOG_HALF, th.log1p(-th.exp(far)), th.log(-expm1(near)))
 
 
 def kumaraswamy_log_prob_from_logs(log_x: th.Tensor, a: th.Tensor, b: th.Tensor) -> th.Tensor:
@@ -72,7 +84,7 @@ def action_from_log_x(log_x: th.Tensor) -> th.Tensor:
     :return: y = 2x - 1 in [-1, 1], with one rounding from the side that holds the precision (2x - 1 below 1/2,
         1 - 2(1 - x) above), so that the edge cells are those ``log_prob`` scores.
     """
-    return th.where(log_x < _LOG_HALF, 2.0 * log_x.exp() - 1.0, 1.0 + 2.0 * th.expm1(log_x))
+    return th.where(log_x < _LOG_HALF, 2.0 * log_x.exp() - 1.0, 1.0 + 2.0 * expm1(log_x))
 
 
 def _log_lower_tail(log_x: float, a: th.Tensor, b: th.Tensor) -> th.Tensor:
@@ -89,17 +101,21 @@ def _log_upper_tail(log1p_minus_x: float, a: th.Tensor, b: th.Tensor) -> th.Tens
     return b * log1mexp(a * log1p_minus_x)
 
 
-@lru_cache(maxsize=8)
-def _tanh_sinh_unit_interval(step: float, half_width: float) -> tuple[np.ndarray, np.ndarray]:
+def _tanh_sinh_unit_interval(step: float, half_width: float) -> tuple[th.Tensor, th.Tensor]:
     """
-    :return: log(1 - u) at the nodes u of the tanh-sinh rule on (0, 1), and the weights.
+    :return: log(1 - u) at the nodes u of the tanh-sinh rule on (0, 1), and the weights, in float64.
     """
     t = np.arange(-half_width, half_width + step / 2, step)
     s = np.pi / 2 * np.sinh(t)
     # u = 1 / (1 + exp(-2s)); both logs are formed without computing 1 - u.
     log_u, log_one_minus_u = -np.logaddexp(0.0, -2.0 * s), -np.logaddexp(0.0, 2.0 * s)
     weights = step * (np.pi / 2) * np.cosh(t) * 2.0 * np.exp(log_u + log_one_minus_u)
-    return log_one_minus_u, weights
+    return th.from_numpy(log_one_minus_u), th.from_numpy(weights)
+
+
+# Module constants rather than a cached function, which torch.compile cannot trace through.
+_GENERAL_NODES = _tanh_sinh_unit_interval(QUADRATURE_STEP, QUADRATURE_HALF_WIDTH)
+_SHARED_B_NODES = _tanh_sinh_unit_interval(SHARED_B_QUADRATURE_STEP, SHARED_B_QUADRATURE_HALF_WIDTH)
 
 
 def kumaraswamy_kl_divergence(a_p: th.Tensor, b_p: th.Tensor, a_q: th.Tensor, b_q: th.Tensor) -> th.Tensor:
@@ -111,9 +127,7 @@ def kumaraswamy_kl_divergence(a_p: th.Tensor, b_p: th.Tensor, a_q: th.Tensor, b_
 
     :return: Element-wise KL, broadcast shape of the parameters, in their dtype.
     """
-    log_one_minus_u_np, weights_np = _tanh_sinh_unit_interval(QUADRATURE_STEP, QUADRATURE_HALF_WIDTH)
-    log_one_minus_u = th.as_tensor(log_one_minus_u_np, dtype=th.float64, device=a_p.device)
-    weights = th.as_tensor(weights_np, dtype=th.float64, device=a_p.device)
+    log_one_minus_u, weights = (nodes.to(a_p.device) for nodes in _GENERAL_NODES)
     a_p64, b_p64, a_q64, b_q64 = (t.to(th.float64).unsqueeze(-1) for t in (a_p, b_p, a_q, b_q))
     log_one_minus_x_pow_a = log_one_minus_u / b_p64
     log_x = log1mexp(log_one_minus_x_pow_a) / a_p64
@@ -145,9 +159,7 @@ def kumaraswamy_kl_divergence_with_shared_b(a_p: th.Tensor, a_q: th.Tensor, b: t
 
     :return: Element-wise KL, broadcast shape of the parameters, in their dtype.
     """
-    log_one_minus_u_np, weights_np = _tanh_sinh_unit_interval(SHARED_B_QUADRATURE_STEP, SHARED_B_QUADRATURE_HALF_WIDTH)
-    log_one_minus_u = th.as_tensor(log_one_minus_u_np, dtype=th.float64, device=a_p.device)
-    weights = th.as_tensor(weights_np, dtype=th.float64, device=a_p.device)
+    log_one_minus_u, weights = (nodes.to(a_p.device) for nodes in _SHARED_B_NODES)
     a_p64, a_q64, b64 = (t.to(th.float64) for t in (a_p, a_q, b))
     with th.no_grad():
         # Along u, log(1 - x^a_p) = log(1 - u) / b exactly, and a_p log x = log(1 - (1 - u)^(1/b)).
@@ -156,7 +168,7 @@ def kumaraswamy_kl_divergence_with_shared_b(a_p: th.Tensor, a_q: th.Tensor, b: t
     ratio = (a_q64 / a_p64).unsqueeze(-1)
     # One branch of log1mexp where the gradient flows: in float64 its absolute error at x^a_q << 1 is far below the
     # quadrature's, and it halves the work of the step's costliest Kumaraswamy term.
-    log_ratio_of_tails = ((log_one_minus_x_pow_a_p - th.log(-th.expm1(ratio * a_p_log_x))) * weights).sum(-1)
+    log_ratio_of_tails = ((log_one_minus_x_pow_a_p - th.log(-expm1(ratio * a_p_log_x))) * weights).sum(-1)
     mean_log_x = -(th.special.digamma(b64 + 1.0) + _EULER_GAMMA) / a_p64
     kl = (a_p64 / a_q64).log() + (a_p64 - a_q64) * mean_log_x + (b64 - 1.0) * log_ratio_of_tails
     return kl.to(a_p.dtype)
@@ -216,7 +228,7 @@ class KumaraswamyFamily(ComponentFamily):
         linear_terms = th.einsum("nbdk,gbdk->gnb", features, coefficients)
         # (b - 1) log(1 - x^a), the one term that needs every component at every sample. One branch of log1mexp: its
         # error at x^a << 1 is absolute, below the float resolution of a log-density summed with the terms above.
-        log_one_minus_power = th.log(-th.expm1(a.unsqueeze(1) * log_x))
+        log_one_minus_power = th.log(-expm1(a.unsqueeze(1) * log_x))
         tail_terms = ((b - 1.0).unsqueeze(1) * log_one_minus_power * inside).sum(-1)
         outside_box = (~(interior | (actions.abs() == 1.0))).sum(-1).to(actions.dtype) * LOG_DENSITY_FLOOR
         return linear_terms + tail_terms + outside_box
