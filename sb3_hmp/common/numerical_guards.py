@@ -105,7 +105,7 @@ def all_finite(*values: th.Tensor) -> th.Tensor:
     :return: One boolean tensor, True when every element of every value is finite; no host sync, so a step reads one
         flag for all its guards.
     """
-    return th.stack([th.isfinite(value).all() for value in values]).all()
+    return th.isfinite(th.cat([value.detach().reshape(-1) for value in values])).all()
 
 
 def duals_are_valid(duals: MPODuals) -> th.Tensor:

@@ -43,8 +43,11 @@ def retrace_targets(
         traces = th.where(followed, retrace_lambda * log_ratios.exp(), th.zeros_like(log_ratios))
         next_q = th.where(followed, next_target_q_values, th.zeros_like(next_target_q_values))
         bootstrap = discounts * (1.0 - terminations)
-        columns = [rewards[:, -1] + bootstrap[:, -1] * next_state_values[:, -1]]
+        # G_t = offset_t + slope_t G_{t+1}, everything but G_{t+1} formed for the whole window at once, so that the
+        # recursion costs one fused multiply-add per step.
+        slopes = bootstrap * traces
+        offsets = rewards + bootstrap * next_state_values - slopes * next_q
+        columns = [offsets[:, -1]]
         for t in reversed(range(rewards.shape[1] - 1)):
-            correction = traces[:, t] * (columns[-1] - next_q[:, t])
-            columns.append(rewards[:, t] + bootstrap[:, t] * (next_state_values[:, t] + correction))
+            columns.append(th.addcmul(offsets[:, t], slopes[:, t], columns[-1]))
         return th.stack(columns[::-1], dim=1)

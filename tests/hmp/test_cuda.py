@@ -45,3 +45,34 @@ def test_training_on_cuda_updates_every_network_and_matches_the_cpu_policy_after
         cuda_candidates = model.actor.component_point_actions(on_cuda).cpu().numpy()
         cpu_candidates = on_cpu.actor.component_point_actions(on_cpu.actor(th.as_tensor(observations))).numpy()
     assert_float32_close(cuda_candidates, cpu_candidates)
+
+
+def test_the_compiled_step_on_cuda_trains_and_gives_the_eager_losses():
+    # compile=True on a GPU: inductor's CUDA kernels (Triton) in place of C++; no tensor of the compiled path may stay
+    # on the CPU. The comparison draws eager's random numbers (fallback_random), as the CPU test does.
+    import torch._inductor.config as inductor_config
+
+    with inductor_config.patch(fallback_random=True):
+        model = HMP(
+            "MlpPolicy",
+            make_vec_env("Pendulum-v1", n_envs=2, seed=0),
+            learning_starts=40,
+            batch_size=8,
+            sequence_length=4,
+            n_action_samples=6,
+            policy_kwargs=dict(components="NKCD", net_arch=[32], critic_net_arch=[32, 32]),
+            device="cuda",
+            compile=True,
+            seed=0,
+        )
+        model.learn(120)
+        assert model._losses_of_step.is_compiled, model._losses_of_step.fallback_reason
+        sequences = model.replay_buffer.sample_sequences(model.batch_size, model.sequence_length)
+        th.manual_seed(3)
+        compiled = model._losses_of_step(sequences)
+        th.manual_seed(3)
+        eager = model._step_losses(sequences)
+    for key in ("critic_loss", "policy_loss", "temperature_loss", "multiplier_loss"):
+        assert th.isfinite(compiled[key]).all() and compiled[key].device.type == "cuda", key
+        scale = max(float(eager[key].abs()), 1.0)
+        assert abs(float(compiled[key]) - float(eager[key])) <= 1e-4 * scale, key
