@@ -19,7 +19,9 @@ the same rounds; its key and label carry the overrides (``hmp_nkcd+gradient_step
 
 Usage: ``python scripts/bench_step.py [--tasks ...] [--learners hmp_nkcd hmp_mpo sac] [--hmp-variants ...]
 [--warmup-steps 1500] [--rounds 3] [--steps-per-round 100] [--device cpu] [--out logs/bench_step]``;
-``python scripts/bench_step.py --profile [--profile-task ...] [--profile-learner hmp_nkcd] [--profile-steps 6]``.
+``python scripts/bench_step.py --profile [--profile-task ...] [--profile-learner hmp_nkcd] [--profile-steps 6]``;
+``python scripts/bench_step.py --compile-time [--tasks ...]``: the first compiled step, with an empty and a warm
+inductor cache.
 """
 
 import argparse
@@ -32,6 +34,8 @@ import os
 import platform
 import statistics
 import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -447,6 +451,51 @@ def measure_task(task: str, learners: list[str], arguments: argparse.Namespace, 
     return records
 
 
+def first_step_compile_seconds(learner: str, task: str, arguments: argparse.Namespace) -> float | None:
+    """
+    :return: The wall-clock of the first (compiling) gradient step of ``learner`` (a ``+compile:true`` key) on
+        ``task``, in a fresh process, so that only inductor's on-disk cache carries over from an earlier call.
+    """
+    model, _ = build_learner(learner, task, arguments.learning_starts, arguments.device, arguments.seed, arguments.tiny)
+    model.learn(arguments.learning_starts + 2)
+    assert isinstance(model, HMP)
+    return model._losses_of_step.compile_seconds
+
+
+def compile_times(arguments: argparse.Namespace) -> list[dict[str, Any]]:
+    """
+    Compile time of every HMP preset with ``compile:true`` on every task, cold (an empty inductor cache,
+    ``TORCHINDUCTOR_CACHE_DIR`` in a new temporary folder) and then warm (a second process on the same cache).
+
+    :return: One record per task and preset.
+    """
+    records = []
+    for task in arguments.tasks:
+        for preset in (learner for learner in arguments.learners if learner in PRESETS):
+            learner = f"{preset}+compile:true"
+            with tempfile.TemporaryDirectory() as cache:
+                seconds = []
+                for _ in ("cold", "warm"):
+                    command = [sys.executable, __file__, "--first-step-compile-seconds", learner, "--tasks", task]
+                    command += ["--learning-starts", str(arguments.learning_starts), "--device", arguments.device]
+                    command += ["--tiny"] if arguments.tiny else []
+                    environment = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache, "OMP_NUM_THREADS": "1"}
+                    result = subprocess.run(command, capture_output=True, text=True, env=environment, check=True)
+                    seconds.append(json.loads(result.stdout.strip().splitlines()[-1])["compile_seconds"])
+            records.append({"task": task, "learner": learner, "cold_seconds": seconds[0], "warm_seconds": seconds[1]})
+            print(f"{task} {learner}: compile {cell(seconds[0], 1)} s cold, {cell(seconds[1], 1)} s warm", flush=True)
+    return records
+
+
+def compile_table(records: list[dict[str, Any]]) -> str:
+    lines = ["| task | learner | first step, empty cache (s) | first step, warm cache (s) |", "|---|---|---|---|"]
+    lines += [
+        f"| {r['task']} | {learner_label(r['learner'])} | {cell(r['cold_seconds'], 1)} | {cell(r['warm_seconds'], 1)} |"
+        for r in records
+    ]
+    return "\n".join(lines)
+
+
 def cell(value: float | None, digits: int = 2) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
@@ -547,6 +596,10 @@ def parse_arguments() -> argparse.Namespace:
     parser.add_argument("--tiny", action="store_true", help="tiny networks and batches (tests)")
     parser.add_argument("--out", type=Path, help="folder for bench_step.md and bench_step.json (profile_step.*)")
     parser.add_argument("--profile", action="store_true", help="only profile gradient steps of one learner")
+    parser.add_argument(
+        "--compile-time", action="store_true", help="only time the first compiled step, with an empty and a warm cache"
+    )
+    parser.add_argument("--first-step-compile-seconds", metavar="LEARNER", help=argparse.SUPPRESS)
     parser.add_argument("--profile-task", help="default: the first of --tasks")
     parser.add_argument("--profile-learner", default="hmp_nkcd", help="a learner key, e.g. hmp_nkcd or hmp_nkcd+compile:true")
     parser.add_argument("--profile-steps", type=int, default=6)
@@ -586,8 +639,19 @@ def main() -> None:
     device = th.device(arguments.device)
     if device.type == "cuda" and not th.cuda.is_available():
         raise SystemExit("--device cuda: no CUDA device is available here.")
+    if arguments.first_step_compile_seconds:
+        seconds = first_step_compile_seconds(arguments.first_step_compile_seconds, arguments.tasks[0], arguments)
+        print(json.dumps({"compile_seconds": seconds}))
+        return
     start_description = device_description(device)
     print(describe(start_description), flush=True)
+
+    if arguments.compile_time:
+        records = compile_times(arguments)
+        markdown = f"{describe(start_description)}\n\n{compile_table(records)}"
+        print(f"\n{compile_table(records)}")
+        write_outputs(arguments.out, "compile_time", markdown, {"device": start_description, "results": records})
+        return
 
     if arguments.profile:
         rows, wall_ms, aten_calls = profile_gradient_steps(arguments, device)

@@ -223,9 +223,10 @@ def check_hmp_arguments(
         raise ValueError(f"HMP: batch_size must be a positive integer, got {batch_size!r}.")
     if not isinstance(kl_per_action_dim, bool):
         raise ValueError(f"HMP: kl_per_action_dim must be True or False, got {kl_per_action_dim!r}.")
-    if not isinstance(compile, bool):
+    if not (isinstance(compile, bool) or compile == "auto"):
         raise ValueError(
-            f"HMP: compile must be True or False, got {compile!r}. True compiles the gradient step with torch.compile."
+            f"HMP: compile must be True, False or 'auto', got {compile!r}. True compiles the gradient step with "
+            "torch.compile; 'auto' (the default) does so for runs long enough to repay the compilation."
         )
     if not (isinstance(retrace_lambda, int | float) and 0.0 <= retrace_lambda <= 1.0):
         raise ValueError(f"HMP: retrace_lambda must be in [0, 1], got {retrace_lambda!r}. Acme uses 0.95.")

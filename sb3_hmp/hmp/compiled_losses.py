@@ -11,6 +11,22 @@ from torch._inductor.exc import CppCompileError, InvalidCxxCompiler
 
 logger = logging.getLogger(__name__)
 
+# compile="auto" compiles a learn() call of at least this many env steps on a CPU. Measured (docs/performance.md,
+# "Compiled gradient step", 2-core AMD EPYC): compiling takes 37-92 s with an empty cache and it saves 9-24 ms per
+# env step, so it pays for itself after 3.1k-5.5k env steps; 20k leaves a margin of 3.6x for slower machines.
+AUTO_COMPILE_MIN_TIMESTEPS = 20_000
+
+
+def compile_pays_off(timesteps: int, device: th.device) -> bool:
+    """
+    :param timesteps: Env steps the coming ``learn()`` call runs.
+    :param device: The model's device.
+    :return: Whether ``compile="auto"`` compiles: on a CPU (the only device measured) for runs of at least
+        ``AUTO_COMPILE_MIN_TIMESTEPS`` env steps.
+    """
+    return device.type == "cpu" and timesteps >= AUTO_COMPILE_MIN_TIMESTEPS
+
+
 # What torch raises when it cannot compile: no C++ compiler (inductor's CPU kernels are C++), a failing build, or an
 # operation that dynamo or inductor does not support.
 COMPILE_ERRORS = (TorchDynamoException, InvalidCxxCompiler, CppCompileError)
@@ -34,6 +50,8 @@ class StepLosses:
         self.compiled: Callable[..., dict[str, th.Tensor]] | None = (
             th.compile(eager, backend="inductor", dynamic=False) if compile else None  # type: ignore[assignment]
         )
+        #: Whether compilation was asked for (it may since have fallen back to eager).
+        self.tried_compiling = compile
         #: Wall-clock seconds of the first (compiling) call, None until it ran or without compilation.
         self.compile_seconds: float | None = None
         self.fallback_reason: str | None = None

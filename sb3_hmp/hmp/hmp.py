@@ -36,7 +36,7 @@ from sb3_hmp.common.mpo_losses import (
 from sb3_hmp.common.numerical_guards import all_finite, check_duals, check_finite_tensor, duals_are_valid
 from sb3_hmp.common.retrace import retrace_targets
 from sb3_hmp.hmp.argument_checks import check_hmp_arguments, check_sb3_arguments, check_spaces
-from sb3_hmp.hmp.compiled_losses import StepLosses
+from sb3_hmp.hmp.compiled_losses import StepLosses, compile_pays_off
 from sb3_hmp.hmp.component_specs import DEFAULT_INITIAL_MULTIPLIERS
 from sb3_hmp.hmp.critic import ActionSetCritic, mean_over_critics
 from sb3_hmp.hmp.policies import CnnPolicy, HMPPolicy, MixtureActor, MixtureDistribution, MlpPolicy, MultiInputPolicy
@@ -122,8 +122,11 @@ class HMP(OffPolicyAlgorithm):
     :param seed: Seed of the pseudo random generators (also draws ``"random:K"`` components).
     :param device: Device (cpu, cuda, ...).
     :param compile: Compile the loss computation of the gradient step, forward and backward, with ``torch.compile``
-        (inductor): False. Where it cannot compile (no C++ compiler for CPU kernels, an unsupported operation), one
-        warning says so and training goes on eagerly. Measured in docs/performance.md ("Compiled gradient step").
+        (inductor): ``"auto"`` (CPU, measured), ``True`` or ``False``. ``"auto"`` compiles when a ``learn()`` call on a
+        CPU runs at least ``AUTO_COMPILE_MIN_TIMESTEPS`` (20k) env steps, long enough for the saved time to repay
+        the compilation; shorter runs, and other devices, run eagerly. Where it cannot compile (no C++ compiler for
+        inductor's CPU kernels, an unsupported operation), one warning says so and training goes on eagerly, with the
+        same results. Measured in docs/performance.md ("Compiled gradient step").
     :param _init_setup_model: Whether or not to build the network at the creation of the instance.
     """
 
@@ -176,7 +179,7 @@ class HMP(OffPolicyAlgorithm):
         verbose: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
-        compile: bool = False,
+        compile: bool | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
         check_hmp_arguments(
@@ -298,7 +301,8 @@ class HMP(OffPolicyAlgorithm):
         self.duals = MPODuals(self.initial_temperature, self.initial_temperature, initial_multipliers).to(self.device)
         self.dual_optimizer = th.optim.Adam(self.duals.parameters(), lr=self.dual_learning_rate)
         self._rollout_selection_counts = np.zeros(self.actor.n_components)
-        self._losses_of_step = StepLosses(self._step_losses, self.compile)
+        # "auto" waits for learn(), which knows how long the run is.
+        self._losses_of_step = StepLosses(self._step_losses, self.compile is True)
         components = self.actor.component_names()
         self._log_keys = {
             "lambda": [f"train/lambda/{name}" for name in self.constraint_names],
@@ -362,6 +366,14 @@ class HMP(OffPolicyAlgorithm):
             self.replay_buffer.drop_unfinished_transitions()
         setup = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         self._widen_stdout_keys()
+        remaining = self._total_timesteps - self.num_timesteps
+        if self.compile == "auto" and not self._losses_of_step.tried_compiling and compile_pays_off(remaining, self.device):
+            self._losses_of_step = StepLosses(self._step_losses, compile=True)
+            if self.verbose >= 1:
+                print(
+                    f"HMP: compile='auto' compiles the gradient step for this run of {remaining} env steps; the first "
+                    "step takes about a minute on a CPU (seconds once inductor's cache holds it). compile=False skips it."
+                )
         return setup
 
     def _widen_stdout_keys(self) -> None:

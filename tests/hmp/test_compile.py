@@ -13,7 +13,7 @@ import torch._inductor.config as inductor_config
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_hmp import HMP
-from sb3_hmp.hmp.compiled_losses import StepLosses
+from sb3_hmp.hmp.compiled_losses import AUTO_COMPILE_MIN_TIMESTEPS, StepLosses, compile_pays_off
 from tests.hmp.reference_step import reference_losses
 
 LOSSES = ("total_loss", "critic_loss", "policy_loss", "temperature_loss", "multiplier_loss")
@@ -180,6 +180,17 @@ def test_a_failed_compilation_falls_back_to_eager_with_one_warning(caplog):
         assert th.equal(fallen_back[key], eager[key]) and th.equal(again[key], eager[key]), key
 
 
-def test_compile_must_be_a_bool():
-    with pytest.raises(ValueError, match="compile must be True or False"):
+def test_compile_must_be_true_false_or_auto():
+    with pytest.raises(ValueError, match="compile must be True, False or 'auto'"):
         HMP("MlpPolicy", "Pendulum-v1", compile="yes")
+
+
+def test_auto_compiles_only_a_run_long_enough_to_repay_it_and_true_or_false_decide_alone():
+    def tries_compiling(timesteps: int, compile: bool | str = "auto") -> bool:
+        model = HMP("MlpPolicy", "Pendulum-v1", seed=0, compile=compile)
+        model._setup_learn(timesteps)  # where learn() decides, before its first step
+        return model._losses_of_step.tried_compiling
+
+    assert not tries_compiling(AUTO_COMPILE_MIN_TIMESTEPS - 1) and tries_compiling(AUTO_COMPILE_MIN_TIMESTEPS)
+    assert not tries_compiling(10**6, compile=False) and tries_compiling(10, compile=True)
+    assert not compile_pays_off(10**6, th.device("cuda"))  # measured on CPUs only

@@ -200,3 +200,32 @@ def test_a_malformed_variant_is_refused_before_any_learner_is_built(variant, mes
         check=False,
     )
     assert result.returncode == 2 and message in result.stderr and "building" not in result.stdout
+
+
+def test_compile_time_is_measured_cold_and_then_from_inductors_cache(tmp_path):
+    result = subprocess.run(
+        [
+            sys.executable,
+            "scripts/bench_step.py",
+            "--compile-time",
+            "--tiny",
+            "--learners",
+            "hmp_mpo",
+            "--tasks",
+            "Pendulum-v1",
+            "--learning-starts",
+            "100",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert result.returncode == 0, result.stderr[-4000:]
+    (record,) = json.loads((tmp_path / "compile_time.json").read_text())["results"]
+    # The second process finds the compiled kernels on disk: it still traces the step, but builds nothing.
+    assert record["learner"] == "hmp_mpo+compile:true" and 0 < record["warm_seconds"] < record["cold_seconds"] / 2
