@@ -33,6 +33,9 @@ def make_model(env: VecEnv, normalize: bool = False) -> HMP:
         buffer_size=2000,
         seed=0,
         policy_kwargs=dict(components=COMPONENTS, selector_net_arch=[8], critic_net_arch=[16]),
+        # The killed worker's learn(100_000) would compile under compile="auto", and the short runs it is compared
+        # with would not: compiled kernels round (and draw samples) otherwise, so no exact match could hold.
+        compile=False,
     )
 
 
