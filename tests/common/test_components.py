@@ -12,6 +12,7 @@ from sb3_hmp.common.components import CategoricalFamily, DiscreteGaussianFamily,
 from sb3_hmp.common.components.discrete import normalize_bin_logits
 from sb3_hmp.common.components.kumaraswamy import MIN_CONCENTRATION, kumaraswamy_kl_divergence
 from sb3_hmp.common.pseudo_density import LOG_DENSITY_FLOOR
+from tests.inductor import needs_cpp_compiler
 
 DOUBLE = th.float64
 
@@ -465,6 +466,7 @@ def test_kumaraswamy_decoupled_kl_is_zero_without_a_move_and_keeps_the_general_k
         )
 
 
+@needs_cpp_compiler
 def test_kumaraswamy_log_prob_and_kl_keep_their_precision_when_compiled():
     # Inductor's CPU kernels (torch 2.13) form expm1(z) as exp(z) - 1, which is 0 in float32 for |z| < 6e-8: next to
     # the upper edge, log(1 - x^a) became -inf and the log-density NaN. Against float64 formulas written out here.

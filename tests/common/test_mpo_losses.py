@@ -19,6 +19,7 @@ from sb3_hmp.common.mpo_losses import (
     temperature_dual_loss,
     weighted_log_likelihood_loss,
 )
+from tests.inductor import needs_cpp_compiler
 
 
 def _dual_objective(q_values: np.ndarray, eta: float, epsilon: float) -> float:
@@ -157,7 +158,7 @@ def test_duals_stay_positive_and_finite():
 
 
 @pytest.mark.parametrize("n_components", [1, 3])
-@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=needs_cpp_compiler)])
 def test_decoupled_mixture_log_probs_is_finite_and_exact_for_any_number_of_components(n_components, compiled):
     # With one component the others' sum is empty: -inf in eager maths, NaN once compiled (logaddexp(-inf, -inf)).
     generator = th.Generator().manual_seed(0)

@@ -14,6 +14,7 @@ from sb3_hmp.common.pseudo_density import (
     sample_in_balls,
     summed_log_pseudo_density,
 )
+from tests.inductor import needs_cpp_compiler
 
 PROBABILITIES = th.tensor([0.1, 0.2, 0.3, 0.15, 0.25], dtype=th.float64)  # bins at -1, -0.5, 0, 0.5, 1
 
@@ -198,6 +199,7 @@ def test_summed_pseudo_density_of_a_batch_is_the_term_by_term_sum_over_dimension
     th.testing.assert_close(gradient.double(), reference_gradient, rtol=1e-5, atol=1e-5)
 
 
+@needs_cpp_compiler
 def test_overlapping_balls_score_the_same_when_compiled():
     # The bins whose ball misses the action are masked by a finite sentinel rather than -inf, whose arithmetic
     # compiled kernels turn into NaN. Against eq. (9) term by term, on actions in two balls, in one and in none.

@@ -6,6 +6,7 @@ import torch as th
 
 from sb3_hmp.common.retrace import retrace_targets
 from tests.common.test_buffers import fill_random, make_buffer
+from tests.inductor import needs_cpp_compiler
 
 LAMBDA = 0.9
 
@@ -117,7 +118,7 @@ def plain_retrace(rewards, discounts, terminations, continues, values, next_q, n
     return targets
 
 
-@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=needs_cpp_compiler)])
 def test_a_trace_cut_at_any_position_ignores_whatever_its_next_column_holds(compiled):
     # One window per cut position; at a cut the next ratio and Q' hold -inf, inf or NaN, as a missing behaviour
     # density or another episode leaves them. Compiled kernels turn any arithmetic on them into NaN.

@@ -15,6 +15,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_hmp import HMP
 from sb3_hmp.hmp.compiled_losses import AUTO_COMPILE_MIN_TIMESTEPS, StepLosses, compile_pays_off
 from tests.hmp.reference_step import reference_losses
+from tests.inductor import needs_cpp_compiler
 
 LOSSES = ("total_loss", "critic_loss", "policy_loss", "temperature_loss", "multiplier_loss")
 SAMPLE_SEED = 11
@@ -118,6 +119,7 @@ def restore(model: HMP, state: dict) -> None:
         optimizer.load_state_dict(copy.deepcopy(saved))
 
 
+@needs_cpp_compiler
 def test_the_compiled_step_gives_the_losses_gradients_and_updates_of_the_eager_step():
     model = small_model("NKCD")
     sequences = windows(model)

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch as th
 
+from tests.inductor import needs_cpp_compiler
 from tests.script_module import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -202,6 +203,7 @@ def test_a_malformed_variant_is_refused_before_any_learner_is_built(variant, mes
     assert result.returncode == 2 and message in result.stderr and "building" not in result.stdout
 
 
+@needs_cpp_compiler
 def test_compile_time_is_measured_cold_and_then_from_inductors_cache(tmp_path):
     result = subprocess.run(
         [
