@@ -2,9 +2,10 @@
 
 import math
 
-# The log of an empty sum of densities, in place of -inf. Finite because logaddexp(-inf, -inf) and logsumexp over
-# -inf alone are NaN in compiled kernels (inf - inf), and every log-density of this package is above -1e29, so that
-# logaddexp(LOG_OF_EMPTY_SUM, x) == x and exp(LOG_OF_EMPTY_SUM - x) == 0 exactly, in float32 and float64.
+# The log of an empty sum of densities, in place of -inf. Finite so that no kernel forms inf - inf: logaddexp(-inf,
+# -inf) and a logsumexp over -inf alone give -inf only because eager and inductor (torch 2.13) special-case them.
+# Every log-density of this package is above -1e29, so logaddexp(LOG_OF_EMPTY_SUM, x) == x and
+# exp(LOG_OF_EMPTY_SUM - x) == 0 exactly, in float32 and float64.
 LOG_OF_EMPTY_SUM = -1e30
 
 

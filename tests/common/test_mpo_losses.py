@@ -160,7 +160,8 @@ def test_duals_stay_positive_and_finite():
 @pytest.mark.parametrize("n_components", [1, 3])
 @pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=needs_cpp_compiler)])
 def test_decoupled_mixture_log_probs_is_finite_and_exact_for_any_number_of_components(n_components, compiled):
-    # With one component the others' sum is empty: -inf in eager maths, NaN once compiled (logaddexp(-inf, -inf)).
+    # With one component the others' sum is empty (LOG_OF_EMPTY_SUM): the result is the decoupled term alone, eager
+    # and compiled, against log-sum-exp written out in float64.
     generator = th.Generator().manual_seed(0)
     selector = th.randn(5, n_components, generator=generator).log_softmax(-1)
     components = th.randn(n_components, 4, 5, generator=generator) * 3.0

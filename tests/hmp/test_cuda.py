@@ -14,9 +14,8 @@ pytestmark = [
 ]
 
 
-@pytest.mark.parametrize("components", ["NKCD", "random:4"])
-def test_training_on_cuda_updates_every_network_and_matches_the_cpu_policy_after_a_copy(components, tmp_path):
-    model = HMP(
+def small_cuda_model(components: str, n_critics: int = 1, compile: bool = False) -> HMP:
+    return HMP(
         "MlpPolicy",
         make_vec_env("Pendulum-v1", n_envs=2, seed=0),
         learning_starts=40,
@@ -24,10 +23,16 @@ def test_training_on_cuda_updates_every_network_and_matches_the_cpu_policy_after
         sequence_length=4,
         n_action_samples=6,
         gradient_steps=2,
-        policy_kwargs=dict(components=components, net_arch=[32], critic_net_arch=[32, 32], n_critics=2),
+        policy_kwargs=dict(components=components, net_arch=[32], critic_net_arch=[32, 32], n_critics=n_critics),
         device="cuda",
+        compile=compile,
         seed=0,
     )
+
+
+@pytest.mark.parametrize("components", ["NKCD", "random:4"])
+def test_training_on_cuda_updates_every_network_and_matches_the_cpu_policy_after_a_copy(components, tmp_path):
+    model = small_cuda_model(components, n_critics=2)
     before = {name: [p.detach().clone() for p in getattr(model, name).parameters()] for name in ("actor", "critic", "duals")}
     model.learn(200)
     assert model._n_updates > 0
@@ -53,18 +58,7 @@ def test_the_compiled_step_on_cuda_trains_and_gives_the_eager_losses():
     import torch._inductor.config as inductor_config
 
     with inductor_config.patch(fallback_random=True):
-        model = HMP(
-            "MlpPolicy",
-            make_vec_env("Pendulum-v1", n_envs=2, seed=0),
-            learning_starts=40,
-            batch_size=8,
-            sequence_length=4,
-            n_action_samples=6,
-            policy_kwargs=dict(components="NKCD", net_arch=[32], critic_net_arch=[32, 32]),
-            device="cuda",
-            compile=True,
-            seed=0,
-        )
+        model = small_cuda_model("NKCD", compile=True)
         model.learn(120)
         assert model._losses_of_step.is_compiled, model._losses_of_step.fallback_reason
         sequences = model.replay_buffer.sample_sequences(model.batch_size, model.sequence_length)

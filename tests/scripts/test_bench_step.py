@@ -36,39 +36,29 @@ def rounding_slack(quotient: float, numerator: float, denominator: float, digits
     return 0.5 * 10**-digits + quotient * (0.005 / numerator + 0.005 / denominator) + 1e-9
 
 
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict]:
-    out = tmp_path_factory.mktemp("bench_step")
+def run_bench_step(*arguments: str) -> subprocess.CompletedProcess:
+    """:return: ``scripts/bench_step.py`` run with ``arguments`` on one thread, after checking that it succeeded."""
     result = subprocess.run(
-        [
-            sys.executable,
-            "scripts/bench_step.py",
-            "--tasks",
-            TASK,
-            "--warmup-steps",
-            "200",
-            "--learning-starts",
-            "100",
-            "--rounds",
-            "2",
-            "--steps-per-round",
-            "10",
-            "--gradient-steps-per-round",
-            "2",
-            "--tiny",
-            "--hmp-variants",
-            "gradient_steps:1",
-            "--out",
-            str(out),
-        ],
+        [sys.executable, "scripts/bench_step.py", *arguments],
         cwd=ROOT,
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=900,
         check=False,
         env={**os.environ, "OMP_NUM_THREADS": "1"},
     )
     assert result.returncode == 0, result.stderr[-4000:]
+    return result
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict]:
+    out = tmp_path_factory.mktemp("bench_step")
+    result = run_bench_step(
+        *("--tasks", TASK, "--warmup-steps", "200", "--learning-starts", "100", "--rounds", "2"),
+        *("--steps-per-round", "10", "--gradient-steps-per-round", "2", "--tiny", "--hmp-variants", "gradient_steps:1"),
+        *("--out", str(out)),
+    )
     assert (out / "bench_step.md").read_text().strip() in result.stdout
     return result.stdout, json.loads((out / "bench_step.json").read_text())
 
@@ -205,29 +195,10 @@ def test_a_malformed_variant_is_refused_before_any_learner_is_built(variant, mes
 
 @needs_cpp_compiler
 def test_compile_time_is_measured_cold_and_then_from_inductors_cache(tmp_path):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "scripts/bench_step.py",
-            "--compile-time",
-            "--tiny",
-            "--learners",
-            "hmp_mpo",
-            "--tasks",
-            "Pendulum-v1",
-            "--learning-starts",
-            "100",
-            "--out",
-            str(tmp_path),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        check=False,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    run_bench_step(
+        *("--compile-time", "--tiny", "--learners", "hmp_mpo", "--tasks", "Pendulum-v1", "--learning-starts", "100"),
+        *("--out", str(tmp_path)),
     )
-    assert result.returncode == 0, result.stderr[-4000:]
     (record,) = json.loads((tmp_path / "compile_time.json").read_text())["results"]
     # The second process finds the compiled kernels on disk: it still traces the step, but builds nothing.
     assert record["learner"] == "hmp_mpo+compile:true" and 0 < record["warm_seconds"] < record["cold_seconds"] / 2
