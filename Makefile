@@ -37,8 +37,10 @@ pytest:
 test: install pytest
 
 # The same suite on PyTorch's portable kernels (no AVX2/AVX-512), as another CPU would compute it (docs/reliability.md).
+# Inductor's cache keys omit the capability: kernels cached by an AVX2 run fail to build here (torch 2.13), so this run
+# keeps its own cache.
 pytest-default-kernels:
-	ATEN_CPU_CAPABILITY=default $(MAKE) pytest
+	ATEN_CPU_CAPABILITY=default TORCHINDUCTOR_CACHE_DIR=$${TMPDIR:-/tmp}/torchinductor_default_kernels $(MAKE) pytest
 
 # Only the tests that need a CUDA device (they skip without one).
 test-cuda:
