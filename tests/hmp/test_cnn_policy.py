@@ -155,7 +155,13 @@ def test_cnn_policy_learns_to_reach_the_target_from_pixels():
     # Measured after 3000 steps, seeds 0-4, under the former deterministic rule: -2.70, -2.00, -13.45, -18.81, -2.03
     # (median -2.70, mean -7.80; 11 minutes on a busy 2-core CPU, about 2.5 minutes of CPU time a seed). Under the
     # point actions (2026-12-22): -2.04, -1.87, -18.81, -18.81, -14.95, so this test fails (median -14.95): seeds 2-4
-    # act into a wall. Open: why the clipped mean and the most likely bin lose there what the former rule kept.
+    # act into a wall. Diagnosed 2026-12-23 (another CPU, where seed 4 also ends at -18.81): the deterministic rule is
+    # not the cause. On seeds 2 and 4 the stochastic policy is as bad (-18.57, -18.74): the selector puts all its mass
+    # on the bang-bang head at its bin +1, the Gaussian's clipped mean (0.2-0.3) points the same way, and the critic
+    # rates the two alike. The policy collapsed before the critic told actions apart, and the E-step's samples of a
+    # collapsed policy cannot undo it. Neither 6000 steps (seed 2: -19.29) nor 20 action samples instead of 4 (seed 2:
+    # -19.29, seed 4: -18.81 at 3000) cures it, and one Gaussian (MPO) fails seeds 0 and 1 (-19.23, -18.81). So the
+    # test fails, and it should, until HMP learns this task on every seed.
     do_nothing = _mean_return(lambda observation: np.zeros(1, np.float32))
     returns = []
     for seed in LEARNING_SEEDS:
