@@ -100,6 +100,32 @@ def test_the_eager_step_gives_the_losses_and_gradients_of_the_plain_reference(co
         assert_close(actual, expected, f"gradient of parameter {index}", scale=scales[index])
 
 
+def rounding_floors(model: HMP, sequences, gradients: list[th.Tensor], n_draws: int = 3) -> list[float]:
+    """
+    How precisely float32 knows each gradient at this state: the largest move of the eager gradient when every
+    parameter of the target actor moves by one float32 rounding (a relative 2^-24 of random sign).
+
+    A KL near zero weighted by its multiplier (1e3 for a std) has the gradient lambda (q - p), for bin probabilities p
+    and q of order 1: it is known only to lambda times their rounding, which no kernel order can improve.
+
+    :return: One floor per entry of ``parameters(model)``.
+    """
+    saved = [p.detach().clone() for p in model.actor_target.parameters()]
+    floors = [0.0] * len(gradients)
+    for draw in range(n_draws):
+        generator = th.Generator().manual_seed(draw)
+        with th.no_grad():
+            for p in model.actor_target.parameters():
+                sign = th.randint(0, 2, p.shape, generator=generator).to(p.dtype) * 2.0 - 1.0
+                p.mul_(1.0 + sign * 2.0**-24)
+        _, moved = losses_and_gradients(model, model._step_losses, sequences)
+        with th.no_grad():
+            for p, value in zip(model.actor_target.parameters(), saved, strict=True):
+                p.copy_(value)
+        floors = [max(floor, float((a - b).abs().max())) for floor, a, b in zip(floors, moved, gradients, strict=True)]
+    return floors
+
+
 def snapshot(model: HMP) -> dict:
     return copy.deepcopy(
         {
@@ -138,8 +164,11 @@ def test_the_compiled_step_gives_the_losses_gradients_and_updates_of_the_eager_s
         for key in LOSSES:
             assert_close(compiled[key], eager[key], key, scale=kl_scale if key == "multiplier_loss" else 0.0)
         scales = network_scales(model, eager_gradients)
+        floors = rounding_floors(model, sequences, eager_gradients)
         for index, (actual, expected) in enumerate(zip(compiled_gradients, eager_gradients, strict=True)):
-            assert_close(actual, expected, f"gradient of parameter {index}", scale=scales[index])
+            # 1e-5 of the scale, or three times what one rounding of the inputs moves it by, whichever is larger.
+            scale = max(scales[index], 3.0 * floors[index] / 1e-5)
+            assert_close(actual, expected, f"gradient of parameter {index}", scale=scale)
 
         before, start = snapshot(model), [p.detach().clone() for p in parameters(model)]
         model._losses_of_step.compiled = compiled_step
