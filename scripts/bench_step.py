@@ -57,6 +57,7 @@ from torch import nn
 import sb3_hmp
 import sb3_hmp.envs  # registers the sb3_hmp/... ids
 from sb3_hmp import HMP
+from sb3_hmp.hmp.policies import HMPPolicy
 from sb3_hmp.zoo.hyperparams_file import ZOO_KEYS, evaluate_kwargs, find_entry, load_hyperparams_file, validate_hmp_entry
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,20 +156,36 @@ def zoo_settings(algo: str, task: str) -> ZooSettings:
 def parse_variant(variant: str) -> dict[str, Any]:
     """
     :param variant: HMP constructor arguments as ``key:value`` pairs joined by commas, e.g.
-        ``"gradient_steps:1,n_action_samples:10"``; values are read as YAML scalars.
-    :return: The arguments.
-    :raises ValueError: For a pair without a colon or a key that ``HMP`` does not take, before any learner is built.
+        ``"gradient_steps:1,n_action_samples:10"``; values are read as YAML. A key ``policy.<name>`` sets the policy
+        keyword argument ``<name>``, e.g. ``"policy.optimizer_kwargs:{fused: false}"`` (torch's loop Adam).
+    :return: The arguments, the policy's under ``policy_kwargs``.
+    :raises ValueError: For a pair without a colon or a key that ``HMP`` (or ``HMPPolicy``) does not take, before any
+        learner is built.
     """
-    # Scalars only: a variant is one line of a shell command, and the presets already fix the components.
+    # The presets already fix the components.
     accepted = set(inspect.signature(HMP.__init__).parameters) - {"self", "policy", "env", "policy_kwargs"}
+    accepted_by_policy = set(inspect.signature(HMPPolicy.__init__).parameters) - {
+        "self",
+        "observation_space",
+        "action_space",
+        "lr_schedule",
+        "components",
+    }
     overrides: dict[str, Any] = {}
     for pair in variant.split(","):
         key, colon, value = pair.strip().partition(":")
         if not colon or not key:
             raise ValueError(f"--hmp-variants {variant!r}: {pair!r} is not key:value (e.g. gradient_steps:1).")
-        if key not in accepted:
-            raise ValueError(f"--hmp-variants {variant!r}: HMP takes no argument {key!r}; use one of {sorted(accepted)}.")
-        overrides[key] = yaml.safe_load(value)
+        policy_key = key.removeprefix("policy.")
+        if key.startswith("policy.") and policy_key in accepted_by_policy:
+            overrides.setdefault("policy_kwargs", {})[policy_key] = yaml.safe_load(value)
+        elif key in accepted:
+            overrides[key] = yaml.safe_load(value)
+        else:
+            raise ValueError(
+                f"--hmp-variants {variant!r}: HMP takes no argument {key!r}; use one of {sorted(accepted)}, or "
+                f"policy.<name> for one of {sorted(accepted_by_policy)}."
+            )
     return overrides
 
 
@@ -183,7 +200,11 @@ def learner_label(learner: str) -> str:
     base, overrides = split_learner(learner)
     if not overrides:
         return LEARNERS[base]
-    return f"{LEARNERS[base]} ({', '.join(f'{key} {value}' for key, value in overrides.items())})"
+    policy_overrides = overrides.pop("policy_kwargs", {})
+    pairs = [f"{key} {value}" for key, value in overrides.items()] + [
+        f"{key} {value}" for key, value in policy_overrides.items()
+    ]
+    return f"{LEARNERS[base]} ({', '.join(pairs)})"
 
 
 def build_learner(
@@ -201,8 +222,9 @@ def build_learner(
     learner, overrides = split_learner(learner)
     algo = "sac" if learner == "sac" else "hmp"
     settings = zoo_settings(algo, task)
+    policy_overrides = overrides.pop("policy_kwargs", {})
     kwargs = {**settings.kwargs, **overrides, "learning_starts": learning_starts}
-    policy_kwargs = dict(kwargs.get("policy_kwargs", {}))
+    policy_kwargs = {**kwargs.get("policy_kwargs", {}), **policy_overrides}
     if learner in PRESETS:
         policy_kwargs["components"] = PRESETS[learner]
     if tiny:

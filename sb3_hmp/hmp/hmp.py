@@ -34,6 +34,7 @@ from sb3_hmp.common.mpo_losses import (
     weighted_log_likelihood_loss,
 )
 from sb3_hmp.common.numerical_guards import all_finite, check_duals, check_finite_tensor, duals_are_valid
+from sb3_hmp.common.optimizers import fused_adam_kwargs
 from sb3_hmp.common.retrace import retrace_targets
 from sb3_hmp.hmp.argument_checks import check_hmp_arguments, check_sb3_arguments, check_spaces
 from sb3_hmp.hmp.compiled_losses import StepLosses, compile_pays_off
@@ -299,7 +300,9 @@ class HMP(OffPolicyAlgorithm):
             [self.epsilon_selector] + [epsilon for *_, epsilon in constraints for _ in dims], device=self.device
         )
         self.duals = MPODuals(self.initial_temperature, self.initial_temperature, initial_multipliers).to(self.device)
-        self.dual_optimizer = th.optim.Adam(self.duals.parameters(), lr=self.dual_learning_rate)
+        self.dual_optimizer = th.optim.Adam(
+            self.duals.parameters(), lr=self.dual_learning_rate, **fused_adam_kwargs(th.optim.Adam, None)
+        )
         self._rollout_selection_counts = np.zeros(self.actor.n_components)
         # "auto" waits for learn(), which knows how long the run is.
         self._losses_of_step = StepLosses(self._step_losses, self.compile is True)

@@ -23,6 +23,7 @@ from torch import nn
 from sb3_hmp.common.components import ComponentFamily, DistributionParams, with_online_parameter
 from sb3_hmp.common.components.discrete import DiscreteFamily
 from sb3_hmp.common.mixture import categorical_kl_divergence, mixture_log_prob
+from sb3_hmp.common.optimizers import fused_adam_kwargs
 from sb3_hmp.common.pseudo_density import DEFAULT_BALL_RADIUS
 from sb3_hmp.hmp.component_specs import (
     ACTIVATION_NAMES,
@@ -483,7 +484,8 @@ class HMPPolicy(BasePolicy):
     :param features_extractor_kwargs: Its keyword arguments.
     :param normalize_images: Whether to divide image observations by 255.
     :param optimizer_class: Optimizer of the actor and the critic.
-    :param optimizer_kwargs: Its keyword arguments.
+    :param optimizer_kwargs: Its keyword arguments. Adam and AdamW get ``fused=True`` unless they name ``fused`` or
+        ``foreach`` (``sb3_hmp.common.optimizers.fused_adam_kwargs``).
     """
 
     def __init__(
@@ -516,7 +518,7 @@ class HMPPolicy(BasePolicy):
             features_extractor_class,
             features_extractor_kwargs,
             optimizer_class=optimizer_class,
-            optimizer_kwargs=optimizer_kwargs,
+            optimizer_kwargs=fused_adam_kwargs(optimizer_class, optimizer_kwargs),
             squash_output=True,
             normalize_images=normalize_images,
         )

@@ -177,9 +177,25 @@ def test_a_variant_is_the_preset_with_its_arguments_replaced():
     assert bench_step.learner_label("sac") == "SB3 SAC"
 
 
+def test_a_policy_variant_reaches_the_policy_and_keeps_the_zoo_policy_kwargs():
+    model, _ = bench_step.build_learner(
+        "hmp_nkcd+policy.optimizer_kwargs:{fused: false}", "Pendulum-v1", learning_starts=100, device="cpu", tiny=True
+    )
+    assert model.policy_kwargs["components"] == "NKCD"
+    assert model.policy_kwargs["net_arch"] == bench_step.TINY_HMP["policy_kwargs"]["net_arch"]
+    assert [group["fused"] for group in model.critic.optimizer.param_groups] == [False]
+    assert bench_step.learner_label("hmp_mpo+policy.optimizer_kwargs:{fused: false}") == (
+        "HMP MPO (optimizer_kwargs {'fused': False})"
+    )
+
+
 @pytest.mark.parametrize(
     ("variant", "message"),
-    [("gradient_steps=1", "is not key:value"), ("gradient_step:1", "HMP takes no argument 'gradient_step'")],
+    [
+        ("gradient_steps=1", "is not key:value"),
+        ("gradient_step:1", "HMP takes no argument 'gradient_step'"),
+        ("policy.optimiser_kwargs:{}", "policy.<name> for one of"),
+    ],
 )
 def test_a_malformed_variant_is_refused_before_any_learner_is_built(variant, message):
     result = subprocess.run(
