@@ -14,7 +14,7 @@ def fused_adam_kwargs(optimizer_class: type[th.optim.Optimizer], optimizer_kwarg
     implementation (``fused`` or ``foreach``) or asked for ``differentiable``, which the fused kernel does not support.
 
     On a CPU torch steps Adam one parameter at a time, a handful of small ops each (``foreach`` is its default only on
-    CUDA). An HMP gradient step steps about 40 parameters with three optimizers, and the fused kernel does each in one
+    CUDA). An NKCD gradient step steps 29 parameters with three optimizers, and the fused kernel does each group in one
     pass (docs/performance.md, "Fused Adam"). Its updates equal the loop's to float32 rounding.
 
     :param optimizer_class: The optimizer class.
