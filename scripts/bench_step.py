@@ -201,10 +201,8 @@ def learner_label(learner: str) -> str:
     if not overrides:
         return LEARNERS[base]
     policy_overrides = overrides.pop("policy_kwargs", {})
-    pairs = [f"{key} {value}" for key, value in overrides.items()] + [
-        f"{key} {value}" for key, value in policy_overrides.items()
-    ]
-    return f"{LEARNERS[base]} ({', '.join(pairs)})"
+    arguments = {**overrides, **policy_overrides}
+    return f"{LEARNERS[base]} ({', '.join(f'{key} {value}' for key, value in arguments.items())})"
 
 
 def build_learner(

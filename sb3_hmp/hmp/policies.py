@@ -484,8 +484,8 @@ class HMPPolicy(BasePolicy):
     :param features_extractor_kwargs: Its keyword arguments.
     :param normalize_images: Whether to divide image observations by 255.
     :param optimizer_class: Optimizer of the actor and the critic.
-    :param optimizer_kwargs: Its keyword arguments. Adam and AdamW get ``fused=True`` unless they name ``fused`` or
-        ``foreach`` (``sb3_hmp.common.optimizers.fused_adam_kwargs``).
+    :param optimizer_kwargs: Its keyword arguments. Adam and AdamW get ``fused=True`` unless they name ``fused``,
+        ``foreach`` or ``differentiable`` (``sb3_hmp.common.optimizers.fused_adam_kwargs``).
     """
 
     def __init__(

@@ -9,6 +9,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_hmp import HMP
 from sb3_hmp.common.optimizers import fused_adam_kwargs
+from tests.hmp.test_compile import small_model
 
 
 @pytest.mark.parametrize("optimizer_class", [th.optim.Adam, th.optim.AdamW])
@@ -31,43 +32,21 @@ def test_other_optimizers_and_the_callers_dict_are_left_alone():
     assert given == {"eps": 1e-5}
 
 
-def small_model(optimizer_kwargs: dict | None) -> HMP:
-    return HMP(
-        "MlpPolicy",
-        make_vec_env("Pendulum-v1", n_envs=1, seed=0),
-        learning_starts=50,
-        batch_size=4,
-        sequence_length=4,
-        n_action_samples=5,
-        policy_kwargs=dict(
-            components="NKCD",
-            net_arch=[16],
-            critic_net_arch=[16, 16],
-            selector_net_arch=[8],
-            optimizer_kwargs=optimizer_kwargs,
-        ),
-        compile=False,
-        seed=0,
-    )
-
-
 def optimizers(model: HMP) -> list[th.optim.Optimizer]:
     return [model.actor.optimizer, model.critic.optimizer, model.dual_optimizer]
 
 
 def test_every_optimizer_of_a_default_model_is_fused_and_survives_save_and_load(tmp_path):
-    model = small_model(None)
+    model = small_model("NKCD")  # a default model, trained 200 env steps
     assert all(group["fused"] for optimizer in optimizers(model) for group in optimizer.param_groups)
-    model.learn(80)
     model.save(tmp_path / "model")
-    loaded = HMP.load(tmp_path / "model", env=make_vec_env("Pendulum-v1", n_envs=1, seed=1))
+    loaded = HMP.load(tmp_path / "model", env=make_vec_env("Pendulum-v1", n_envs=2, seed=1))
     assert all(group["fused"] for optimizer in optimizers(loaded) for group in optimizer.param_groups)
     loaded.learn(20)
 
 
 def test_fused_updates_equal_those_of_torchs_loop_adam():
-    fused = small_model(None)
-    fused.learn(120)
+    fused = small_model("NKCD")
     # The same state stepped by torch's reference loop (foreach=False): the Adam moments, step counts and learning
     # rates come along with the optimizer's state dict.
     loop = copy.deepcopy(fused)

@@ -178,11 +178,14 @@ def test_a_variant_is_the_preset_with_its_arguments_replaced():
 
 
 def test_a_policy_variant_reaches_the_policy_and_keeps_the_zoo_policy_kwargs():
+    # Not tiny: the tiny networks would replace the zoo's critic_net_arch, which the variant must keep.
     model, _ = bench_step.build_learner(
-        "hmp_nkcd+policy.optimizer_kwargs:{fused: false}", "Pendulum-v1", learning_starts=100, device="cpu", tiny=True
+        "hmp_nkcd+policy.optimizer_kwargs:{fused: false}", "Pendulum-v1", learning_starts=100, device="cpu"
     )
+    zoo_policy_kwargs = bench_step.zoo_settings("hmp", "Pendulum-v1").kwargs["policy_kwargs"]
+    assert "critic_net_arch" in zoo_policy_kwargs
+    assert model.policy_kwargs["critic_net_arch"] == zoo_policy_kwargs["critic_net_arch"]
     assert model.policy_kwargs["components"] == "NKCD"
-    assert model.policy_kwargs["net_arch"] == bench_step.TINY_HMP["policy_kwargs"]["net_arch"]
     assert [group["fused"] for group in model.critic.optimizer.param_groups] == [False]
     assert bench_step.learner_label("hmp_mpo+policy.optimizer_kwargs:{fused: false}") == (
         "HMP MPO (optimizer_kwargs {'fused': False})"
