@@ -161,9 +161,9 @@ def test_cnn_policy_learns_to_reach_the_target_from_pixels():
     # rates the two alike. The policy collapsed before the critic told actions apart, and the E-step's samples of a
     # collapsed policy cannot undo it. Neither 6000 steps (seed 2: -19.29) nor 20 action samples instead of 4 (seed 2:
     # -19.29, seed 4: -18.81 at 3000) cures it, and one Gaussian (MPO) fails seeds 0 and 1 (-19.23, -18.81). Nor
-    # (2026-12-24, seeds 0-4) a less greedy E-step, epsilon 0.01 (seeds 2-4: -13.05, -12.91, -15.24), or the learning
-    # rate 3e-4 (-18.81, -14.90, -18.81, -3.19, -2.04). So the test fails, and it should, until HMP learns this task on
-    # every seed.
+    # (2026-12-24) does a less greedy E-step, epsilon 0.01 (seeds 2-4: -13.05, -12.91, -15.24), or the learning rate
+    # 3e-4 (seeds 0-4: -18.81, -14.90, -18.81, -3.19, -2.04). So the test fails, and it should, until HMP learns this
+    # task on every seed.
     do_nothing = _mean_return(lambda observation: np.zeros(1, np.float32))
     returns = []
     for seed in LEARNING_SEEDS:
